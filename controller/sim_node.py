@@ -6,8 +6,13 @@ monotonic deadlines (sleep, then a short spin), publishing `vehicle/state` after
 step, `telemetry` rows sampled at 100 Hz in small batches, and `trial/status` a few times a
 second and on every change. Each step applies the latest `guidance/torque` with zero-order
 hold, but only if it is fresh: it must answer a state of this trial at most
-`torque_staleness` old (in trial time), else no torque is applied. With `driver="wheel"` a
-person steers a hardware wheel: the angle from `wheel/state` replaces the wheel model.
+`torque_staleness` old (in trial time), else the demand is zero. The sim never trusts a
+torque: the demand passes through its own `controller.safety.SafetyFilter` (saturation and
+rate limit in trial time, the same `SafetyLimits` as the controller's) before it reaches the
+simulated wheel, and the clipped and rate-limited steps are counted in `health/sim`, so no
+message on `guidance/torque` can put more than the limit on the wheel. With
+`driver="wheel"` a person steers a hardware wheel: the angle from `wheel/state` replaces the
+wheel model (its motor is driven by the controller node's own safety layer).
 "stop" ends a trial as stopped, "abort" and "estop" as aborted; "reset" returns to idle.
 `health/sim` (achieved step rate, late steps, stale torques, ...) goes out once a second.
 
@@ -22,12 +27,13 @@ import math
 import queue
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from controller.health import RateLimitedLog, install_stop_signals
 from controller.messages import (
     GuidanceCommand,
+    GuidanceFlags,
     Health,
     MessageError,
     Telemetry,
@@ -36,6 +42,7 @@ from controller.messages import (
     VehicleState,
     WheelState,
 )
+from controller.safety import SafetyFilter, SafetyLimits
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
     TELEMETRY,
@@ -82,6 +89,9 @@ class SimOptions:
     """Busy-wait margin before each deadline [s] (sleep covers the rest)."""
     resync_after: float = 0.050
     """When this far behind schedule, restart the schedule instead of catching up [s]."""
+    limits: SafetyLimits = field(default_factory=SafetyLimits)
+    """Torque saturation and rate limit applied to every guidance torque (the controller's
+    limits: the sim enforces them again, in trial time)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -124,6 +134,8 @@ class SimOptions:
 class _Trial:
     command: TrialCommand
     run: Any  # controller.simulation.TrialRun
+    safety: SafetyFilter
+    """The sim's own torque limiter for this trial (starts from zero torque)."""
     seq: int = 0
     unguided_steps: int = 0
     """Steps of this trial with no fresh guidance torque (the controller was silent)."""
@@ -154,6 +166,10 @@ class SimCore:
         self.fresh_torque_steps = 0
         self.stale_torque_steps = 0
         self.stale_wheel_steps = 0
+        self.clamped_torque_steps = 0
+        """Steps whose guidance torque was above the torque limit and clipped [count]."""
+        self.rate_limited_torque_steps = 0
+        """Steps whose guidance torque changed faster than the rate limit allows [count]."""
 
     # -- inputs from other nodes ---------------------------------------------------------
 
@@ -263,7 +279,7 @@ class SimCore:
             log.error("cannot start trial %s: %s", command.trial_id, error)
             self.status = TrialStatus(command.trial_id, "error", message=str(error))
             return self.status
-        self.trial = _Trial(command, run)
+        self.trial = _Trial(command, run, SafetyFilter(self.options.limits))
         self._latest_torque = None  # never apply an answer to a previous trial's state
         self._rows = []
         log.info(
@@ -318,19 +334,28 @@ class SimCore:
         return None
 
     def guidance_for_step(self) -> float:
-        """The zero-order-held guidance torque if it answers a fresh state, else 0."""
+        """The guidance torque for this step: the zero-order-held torque if it answers a
+        fresh state, else 0, through the trial's `SafetyFilter` (so within the torque limit,
+        and changing no faster than the rate limit allows, in trial time)."""
         command = self._latest_torque
         trial = self.trial
-        if command is not None and command.seq <= trial.seq:
-            age = trial.run.t - command.t
-            if -1e-9 <= age <= self.options.torque_staleness + 1e-9 and math.isfinite(
-                command.torque
-            ):
-                self.fresh_torque_steps += 1
-                return command.torque
-        self.stale_torque_steps += 1
-        trial.unguided_steps += 1
-        return 0.0
+        fresh = (
+            command is not None
+            and command.seq <= trial.seq
+            and -1e-9 <= trial.run.t - command.t <= self.options.torque_staleness + 1e-9
+            and math.isfinite(command.torque)
+        )
+        if fresh:
+            self.fresh_torque_steps += 1
+        else:
+            self.stale_torque_steps += 1
+            trial.unguided_steps += 1
+        decided = trial.safety.apply(trial.run.t, command.torque if fresh else 0.0)
+        if decided.flags & GuidanceFlags.SATURATED:
+            self.clamped_torque_steps += 1
+        if decided.flags & GuidanceFlags.RATE_LIMITED:
+            self.rate_limited_torque_steps += 1
+        return decided.torque
 
     def wheel_for_step(self, now: float) -> float | None:
         if self.options.driver != "wheel":
@@ -514,6 +539,8 @@ def main(
                         "fresh_torque_steps": core.fresh_torque_steps,
                         "stale_torque_steps": core.stale_torque_steps,
                         "stale_wheel_steps": core.stale_wheel_steps,
+                        "clamped_torque_steps": core.clamped_torque_steps,
+                        "rate_limited_torque_steps": core.rate_limited_torque_steps,
                         "malformed": core.malformed,
                     }
                     health_publisher.put(Health(NODE, now - core.start, values).to_bytes())

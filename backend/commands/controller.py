@@ -8,8 +8,10 @@ import math
 from backend.commands.sim import (
     add_realtime_argument,
     add_rig_arguments,
+    add_torque_limit_arguments,
     rig_settings,
     setup_logging,
+    torque_limits,
 )
 
 
@@ -26,15 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--motor", choices=["sim", "evdev"], default="sim", help="motor backend (default sim)"
     )
-    parser.add_argument(
-        "--max-torque", type=float, default=3.0, help="torque saturation [N·m] (default 3)"
-    )
-    parser.add_argument(
-        "--max-torque-rate",
-        type=float,
-        default=150.0,
-        help="torque rate limit [N·m/s] (default 150)",
-    )
+    add_torque_limit_arguments(parser)
     parser.add_argument(
         "--watchdog-timeout",
         type=float,
@@ -92,16 +86,12 @@ def run(args: argparse.Namespace) -> int:
     from controller.controller_node import ControllerOptions, main
     from controller.health import set_realtime_priority
     from controller.motors import make_motor
-    from controller.safety import SafetyLimits
     from controller.zenoh_session import make_config
 
     setup_logging(args)
     settings = rig_settings(args)
-    limits = SafetyLimits(
-        max_torque=args.max_torque,
-        max_torque_rate=args.max_torque_rate,
-        watchdog_timeout=args.watchdog_timeout,
-        watchdog_ramp_rate=args.watchdog_ramp_rate,
+    limits = torque_limits(
+        args, watchdog_timeout=args.watchdog_timeout, watchdog_ramp_rate=args.watchdog_ramp_rate
     )
     options = ControllerOptions(
         condition=args.condition, limits=limits, tick_period=args.tick_period

@@ -65,9 +65,28 @@ def add_realtime_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_torque_limit_arguments(parser: argparse.ArgumentParser) -> None:
+    """`--max-torque` and `--max-torque-rate`: both rig nodes enforce the same limits."""
+    parser.add_argument(
+        "--max-torque", type=float, help="guidance torque saturation [N·m] (default 3)"
+    )
+    parser.add_argument(
+        "--max-torque-rate", type=float, help="guidance torque rate limit [N·m/s] (default 150)"
+    )
+
+
+def torque_limits(args: argparse.Namespace, **others):
+    """`controller.safety.SafetyLimits` from the command line (unset options: its defaults)."""
+    from controller.safety import SafetyLimits
+
+    given = {"max_torque": args.max_torque, "max_torque_rate": args.max_torque_rate, **others}
+    return SafetyLimits(**{name: value for name, value in given.items() if value is not None})
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_rig_arguments(parser)
     add_realtime_argument(parser)
+    add_torque_limit_arguments(parser)
     parser.add_argument(
         "--rate", type=float, default=1000.0, help="simulation step rate [Hz] (default 1000)"
     )
@@ -112,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         telemetry_batch=args.telemetry_batch,
         torque_staleness=args.torque_staleness,
         driver=args.driver,
+        limits=torque_limits(args),
     )
     set_realtime_priority(args.realtime_priority, logging.getLogger("steerlab.sim"))
     config = make_config(settings.zenoh, node="sim")

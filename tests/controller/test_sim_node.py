@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from controller.messages import (
@@ -13,6 +15,7 @@ from controller.messages import (
     WheelState,
 )
 from controller.road import load_road
+from controller.safety import SafetyLimits
 from controller.sim_node import SimCore, SimOptions
 from controller.simulation import TrialRun, TrialSpec
 from controller.telemetry_io import TELEMETRY_COLUMNS
@@ -71,7 +74,7 @@ def test_same_physics_as_a_trial_run_fed_the_same_torques():
     core.first_messages()
     reference = TrialRun(TrialSpec("P01", "TLC", 3.0, "test", 7), load_road("oudshoorn2018"), dt=DT)
     for k in range(200):
-        torque = 0.3 if k % 40 < 20 else -0.2
+        torque = 0.3 * math.sin(k / 10.0)  # within the torque and rate limits
         state = core.vehicle_state()
         core.handle_torque(GuidanceCommand(state.seq, state.t, torque, "TLC").to_bytes())
         core.step(k * DT)
@@ -97,13 +100,37 @@ def test_stale_and_future_torques_are_not_applied():
     core.step(0.0)
     assert core.trial.run.state.guidance_torque == 0.0
     state = core.vehicle_state()
-    held = GuidanceCommand(state.seq, state.t, 0.7, "REF")
+    held = GuidanceCommand(state.seq, state.t, 0.1, "REF")  # reachable in one step
     core.handle_torque(held.to_bytes())
     for _ in range(21):  # zero-order hold while the answered state is <= 20 ms old
         core.step(0.0)
-        assert core.trial.run.state.guidance_torque == 0.7
+        assert core.trial.run.state.guidance_torque == 0.1
     core.step(0.0)
     assert core.trial.run.state.guidance_torque == 0.0
+    assert core.rate_limited_torque_steps == 0 and core.clamped_torque_steps == 0
+
+
+def test_no_torque_message_puts_more_than_the_limits_on_the_wheel():
+    limits = SafetyLimits()
+    core = started(duration=0.3)
+    core.first_messages()
+    applied = []
+    for k in range(300):
+        state = core.vehicle_state()
+        demand = 25.0 if k < 150 else -25.0  # the attack, then a sign flip
+        core.handle_torque(GuidanceCommand(state.seq, state.t, demand, "TLC").to_bytes())
+        core.step(k * DT)
+        if not core.running:
+            break
+        applied.append(core.trial.run.state.guidance_torque)
+    assert max(abs(t) for t in applied) == pytest.approx(limits.max_torque)
+    steps = [abs(b - a) for a, b in zip([0.0, *applied], applied, strict=False)]
+    assert max(steps) <= limits.max_torque_rate * DT + 1e-12
+    assert applied[0] == 0.0 and applied[21] == pytest.approx(limits.max_torque)
+    assert applied[-1] == pytest.approx(-limits.max_torque)
+    assert core.clamped_torque_steps == len(applied) + 1  # every demand, the last one too
+    ramps = sum(1 for t in applied if abs(abs(t) - limits.max_torque) > 1e-9)
+    assert ramps <= core.rate_limited_torque_steps <= ramps + 2  # 0 → 3 and 3 → -3
 
 
 def test_commands_stop_abort_estop_reset():
