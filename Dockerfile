@@ -7,13 +7,15 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     NUMBA_CACHE_DIR=/tmp/numba-cache
 
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md requirements.lock ./
 COPY controller ./controller
 COPY backend ./backend
 COPY frontend ./frontend
 COPY protocols ./protocols
 COPY data/roads ./data/roads
-RUN pip install --no-cache-dir . && mkdir -p /data
+# Exactly the locked versions (with hashes), then steerlab itself without resolving again.
+RUN pip install --no-cache-dir --require-hashes --no-deps -r requirements.lock \
+    && pip install --no-cache-dir --no-deps --no-build-isolation . && mkdir -p /data
 
 VOLUME ["/data"]
 EXPOSE 8000 8080

@@ -38,6 +38,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from backend import sessions
 from backend.audit import audit
 from backend.core.config import Settings
+from backend.core.environment import environment
 from backend.core.version import software_version
 from backend.db import session_scope, utcnow
 from backend.errors import ConflictError, NotFoundError
@@ -238,6 +239,7 @@ class Lab:
                     "guidance": guidance,
                     "guidance_parameters": protocol.condition(trial.condition).parameters,
                     "software_version": software_version(),
+                    "environment": environment(),
                 }
                 run.telemetry_path = self.recorder.relative(self.recorder.open(relative, meta))
                 command = TrialCommand(

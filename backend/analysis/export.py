@@ -18,6 +18,7 @@ database. `export_bundle` writes:
     figures/figure3|4|5.{svg,pdf,png}, figures/trajectory_<trial>.{svg,pdf,png}
     protocol.yaml                   the protocol the study ran
     analysis_settings.json          window, section filters, TLC cap, ... and the version
+    environment.json                steerlab version, git commit, numeric-stack versions
 
 Rerunning `steerlab analyze --measures measures.csv --out stats` inside the unpacked bundle
 reproduces `stats/` exactly (tested).
@@ -43,6 +44,7 @@ from backend.analysis.measures import (
     read_trial_telemetry,
     resolve_telemetry_path,
 )
+from backend.core.environment import environment, write_environment
 from backend.core.version import software_version
 
 
@@ -336,6 +338,7 @@ def build_bundle_folder(
         json.dumps(
             {
                 "software_version": version,
+                "environment": environment(),
                 "study": study.name,
                 **settings.to_dict(),
                 "telemetry_format": telemetry_format,
@@ -346,6 +349,7 @@ def build_bundle_folder(
         ),
         encoding="utf-8",
     )
+    write_environment(out)
     (out / "README.txt").write_text(_README.format(name=study.name, version=version))
     return out
 

@@ -8,9 +8,13 @@ writes into DIR:
   `table1_<width>m_<section>.{csv,md,tex}` for every other road width and section;
 - `figures/measures_<width>m_<section>.{svg,pdf,png}`: box plots per measure and condition
   with each participant's values joined;
-- `analysis_settings.json`: the settings recorded in the measures and the software version;
+- `analysis_settings.json`: the settings recorded in the measures and the software
+  environment (`backend.core.environment`);
 - `measures_by_section.csv`: when `--section` asks for filters the table lacks, the table
   with those rows added (measured from `trials.csv` and `telemetry/` beside the CSV).
+When the folder of the measures table records the environment it was made in
+(`environment.json` of an export bundle or `simulation.json` of `steerlab simulate`) and
+that differs from the running one, says so first, before any number.
 Prints a summary (the paper's test and the repeated-measures ANOVA on ranks per measure,
 road width and section) and Table 1; every method's numbers are in the CSV files.
 """
@@ -81,10 +85,17 @@ def main(
 
     from backend.analysis import stats, tables
     from backend.analysis.measures import MEASURE_COLUMNS
+    from backend.core.environment import (
+        environment,
+        environment_differences,
+        recorded_environment,
+    )
     from backend.core.version import software_version
 
     if not measures_csv.is_file():
         raise ValueError(f"measures table {str(measures_csv)!r} does not exist")
+    recorded = recorded_environment(measures_csv.parent)
+    differences = environment_differences(recorded) if recorded else []
     measures = pd.read_csv(measures_csv)
     if "section" not in measures.columns:
         measures["section"] = "all"
@@ -162,6 +173,8 @@ def main(
 
     settings = {
         "software_version": software_version(),
+        "environment": environment(),
+        "recorded_environment_differences": differences,
         "measures_file": str(measures_csv),
         "alpha": alpha,
         "methods": sorted(set(anova["method"])),
@@ -177,7 +190,13 @@ def main(
     path = out_dir / "analysis_settings.json"
     path.write_text(json.dumps(settings, indent=2), encoding="utf-8")
     files.append(path)
-    return {"anova": anova, "pairwise": pairwise, "table1": main_table, "files": files}
+    return {
+        "anova": anova,
+        "pairwise": pairwise,
+        "table1": main_table,
+        "files": files,
+        "environment_differences": differences,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -198,6 +217,14 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"steerlab analyze: {error}")
         return 2
+    if result["environment_differences"]:
+        print(
+            "steerlab analyze: WARNING: these measures were made with other software than "
+            "is running now, so numbers may differ from the published ones:"
+        )
+        for line in result["environment_differences"]:
+            print(f"  - {line}")
+        print()
     anova = result["anova"]
     print(f"{len(anova)} omnibus tests, {len(result['pairwise'])} pairwise comparisons")
     shown = [m for m in ("paper_rank_anova", "rm_anova_ranks") if m in set(anova["method"])]

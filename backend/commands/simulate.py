@@ -15,9 +15,14 @@ real-time controller calls. Writes into DIR:
 - ``drivers.csv``: each simulated participant's driver parameters;
 - ``measures.csv``: the measures table (``backend.analysis.measures.measures_table`` over
   10 s - 150 s, TLC capped at ``--tlc-cap`` s, both recorded in every row);
-- ``simulation.json``: the settings of the run.
+- ``simulation.json``: the settings of the run and the software environment;
+- ``environment.json``: the software environment alone (``backend.core.environment``);
+- ``study_digest.json``: content hashes of every telemetry file and of ``measures.csv``
+  (``backend.core.environment.study_digest``), to compare runs across machines.
 
-The same arguments give byte-identical files, whatever ``--jobs`` is.
+The same arguments give byte-identical files, whatever ``--jobs`` is, on the same commit
+(the telemetry metadata records the commit); the digests are the same on any commit that
+computes the same numbers.
 """
 
 from __future__ import annotations
@@ -110,6 +115,8 @@ def plan_study(n_participants: int, seed: int, protocol, road_name: str) -> list
 
 
 def _metadata(item: SimulatedTrial, protocol_name: str, dt: float, version: str) -> dict:
+    from backend.core.environment import environment
+
     spec = item.spec
     return {
         "participant": spec.participant,
@@ -120,6 +127,7 @@ def _metadata(item: SimulatedTrial, protocol_name: str, dt: float, version: str)
         "seed": spec.seed,
         "vehicle_width": None,  # filled by the worker from the model
         "software_version": version,
+        "environment": environment(),
         "source": "simulation",
         "road": spec.road,
         "dt": dt,
@@ -253,6 +261,7 @@ def main(
     import pandas as pd
 
     from backend.analysis.measures import measures_table
+    from backend.core.environment import environment, study_digest, write_environment
     from backend.core.version import software_version
     from protocols import load_protocol
 
@@ -310,9 +319,14 @@ def main(
         "window": [10.0, 150.0],
         "tlc_cap": tlc_cap,
         "software_version": version,
+        "environment": environment(),
         "trials": len(plan),
     }
     (out_dir / "simulation.json").write_text(json.dumps(settings, indent=2, sort_keys=True) + "\n")
+    write_environment(out_dir)
+    (out_dir / "study_digest.json").write_text(
+        json.dumps(study_digest(out_dir), indent=2, sort_keys=True) + "\n"
+    )
     return {"trials": trials, "measures": measures}
 
 
