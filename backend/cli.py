@@ -38,11 +38,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from pydantic import ValidationError
+
     args = build_parser().parse_args(argv)
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:  # a Ctrl-C before the command installed its signal handlers
         return 130
+    except ValidationError as error:  # a bad STEERLAB_* setting: say which, no traceback
+        from backend.core.setting_checks import describe_validation_error
+
+        for line in describe_validation_error(error):
+            print(f"steerlab: bad setting {line}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -19,7 +19,11 @@ away (``sim_lost``: no more telemetry will come). A guided drive whose final sta
 went longer than ``server.unguided_limit`` without a fresh torque from the controller (the
 sim's ``unguided_time``, which also catches a controller that died too late for the
 health timeout) ends as ``controller_lost`` (ended early, so that the experimenter repeats
-it); a manual drive needs no controller and stands.
+it); one whose torque the controller's safety layer forced to zero for longer than that
+(e-stop, watchdog, invalid input: the sim's ``forced_zero_time``) ends as
+``guidance_zeroed``. A manual drive needs no controller and stands. No drive starts
+while a rig node reports an emergency stop, or while one sent from this server is not yet
+reset (:meth:`Lab.start_blocker`).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from backend.core.environment import environment
 from backend.core.version import software_version
 from backend.db import session_scope, utcnow
 from backend.errors import ConflictError, NotFoundError
+from backend.guidance_watch import GuidanceWatch
 from backend.models import Alert, Trial, TrialRun
 from backend.recorder import Recorder
 from controller.guidance import DEFAULT_VEHICLE_WIDTH
@@ -59,6 +64,16 @@ NODE_TIMEOUT = 3.0
 
 RIG_NODES = ("sim", "controller")
 
+REQUESTED_OUTCOMES = {
+    "stop": "stopped",
+    "abort": "aborted",
+    "estop": "emergency_stop",
+    "reset": "reset",
+    "session_stop": "session_stopped",
+}
+"""The end state of a run the rig ended on the experimenter's command, by that command: the
+sim only knows stopped/aborted, the data keeps which button it was."""
+
 
 @dataclasses.dataclass
 class _ActiveRun:
@@ -72,6 +87,9 @@ class _ActiveRun:
     """Rig nodes lost during the run → trial time [s] of the rig's latest status then."""
     guided: bool = False
     """The condition applies a guidance torque (REF/TLC), so the controller must answer."""
+    requested: str | None = None
+    """The experimenter's last command for the run: stop, abort, estop, reset, or
+    session_stop (the session was stopped); names the outcome (`REQUESTED_OUTCOMES`)."""
 
 
 class Lab:
@@ -94,6 +112,10 @@ class Lab:
         self.latest_telemetry: dict[str, Any] | None = None
         self.latest_telemetry_at: float | None = None
         self.health: dict[str, tuple[Health, float]] = {}
+        self._estop_sent = False
+        """An emergency stop went out from this server and no reset since."""
+        self.guidance_watch = GuidanceWatch()
+        """Alarms while the active guided drive runs without guidance torque."""
         self._timers: list[threading.Timer] = []
         self._stop = threading.Event()
         self._watchdog: threading.Thread | None = None
@@ -177,6 +199,9 @@ class Lab:
         if self.rig_link is None:
             raise ConflictError("this server has no rig link (server.rig_link is off)")
         with self._lock:
+            blocker = self.start_blocker()
+            if blocker is not None:
+                raise ConflictError(blocker)
             if self._active is not None:
                 raise ConflictError(f"trial {self._active.rig_trial_id} is still on the rig")
             status = self.latest_status
@@ -267,6 +292,7 @@ class Lab:
             self._active = _ActiveRun(
                 run_id, rig_trial_id, session_id, time.monotonic(), guided=guidance != "man"
             )
+            self.guidance_watch.clear()
         self.rig_link.send(command)
         return run_id
 
@@ -278,6 +304,12 @@ class Lab:
             raise ConflictError("this server has no rig link (server.rig_link is off)")
         with self._lock:
             active = self._active
+            if active is not None and active.requested != "session_stop":
+                active.requested = action
+            if action == "estop":
+                self._estop_sent = True
+            elif action == "reset":
+                self._estop_sent = False
         self.rig_link.send(
             TrialCommand(action=action, trial_id=active.rig_trial_id if active else None)
         )
@@ -297,6 +329,8 @@ class Lab:
         """Abort the rig's trial if it belongs to ``session_id`` (session stopped)."""
         with self._lock:
             active = self._active
+            if active is not None and active.session_id == session_id:
+                active.requested = "session_stop"
         if active is not None and active.session_id == session_id:
             self.command("abort", actor)
 
@@ -309,6 +343,8 @@ class Lab:
             active = self._active
             if active is None or status.trial_id != active.rig_trial_id or active.ending:
                 return
+            if active.guided and status.state == "running":
+                self.guidance_watch.observe(self.latest_status_at, status)
             if status.state == "running" and not active.confirmed:
                 active.confirmed = True
                 with session_scope(self.factory) as db:
@@ -317,6 +353,8 @@ class Lab:
             elif status.state in TERMINAL_STATES:
                 active.ending = True
                 end_state, message = status.state, status.message
+                if end_state in ("stopped", "aborted") and active.requested is not None:
+                    end_state = REQUESTED_OUTCOMES[active.requested]
                 # One rule for a lost controller, however late it died: the sim measures
                 # how long the guided drive went without a fresh torque.
                 if (
@@ -334,6 +372,17 @@ class Lab:
                     message = (
                         f"{since}{status.unguided_time:.2f} s of the drive had no guidance "
                         f"torque from the controller ({status.message})"
+                    )
+                elif (
+                    end_state == "finished"
+                    and active.guided
+                    and status.forced_zero_time > self.settings.server.unguided_limit
+                ):
+                    end_state = "guidance_zeroed"
+                    message = (
+                        f"the controller's safety layer held the guidance torque at zero for "
+                        f"{status.forced_zero_time:.2f} s of the drive (emergency stop, "
+                        f"watchdog or invalid input; see the safety_flags column)"
                     )
                 timer = threading.Timer(
                     self.settings.server.trial_grace,
@@ -477,6 +526,22 @@ class Lab:
 
     # -- readouts ----------------------------------------------------------------------------
 
+    def start_blocker(self) -> str | None:
+        """Why no drive may start now (an emergency stop), or None."""
+        if self._estop_sent:
+            return (
+                "The emergency stop is latched: press Reset rig when the rig is safe, "
+                "then start the drive."
+            )
+        now = time.monotonic()
+        for node, (health, at) in sorted(dict(self.health).items()):
+            if now - at < NODE_TIMEOUT and health.values.get("estop") is True:
+                return (
+                    f"The {node} node reports an emergency stop: press Reset rig when the "
+                    "rig is safe (its report clears within a second of the reset)."
+                )
+        return None
+
     def active_run_id(self) -> int | None:
         with self._lock:
             return self._active.run_id if self._active else None
@@ -485,10 +550,16 @@ class Lab:
         """Latest telemetry row, rig status and node health, as JSON-ready data."""
         now = time.monotonic()
         status = self.latest_status
+        with self._lock:
+            active = self._active
+            watched = active is not None and active.guided and not active.ending
+            alarm = self.guidance_watch.alarm(now) if watched else None
         live = {
             "rig": self.settings.rig,
             "connected": self.rig_link is not None,
             "active_run_id": self.active_run_id(),
+            "start_blocked": self.start_blocker(),
+            "guidance_alarm": dataclasses.asdict(alarm) if alarm else None,
             "status": dataclasses.asdict(status) if status else None,
             "status_age_s": now - self.latest_status_at if self.latest_status_at else None,
             "telemetry": _finite(self.latest_telemetry),

@@ -28,6 +28,7 @@ import pyarrow.parquet as pq
 
 from controller.messages import Telemetry
 from controller.telemetry_io import (
+    INTEGER_COLUMNS,
     METADATA_KEY,
     STREAM_SUFFIX,
     TELEMETRY_COLUMNS,
@@ -39,8 +40,8 @@ __all__ = ["Recorder", "RecordingResult"]
 
 log = logging.getLogger(__name__)
 
-_FILL: dict[str, Any] = {"section": "", "segment": -1}
-"""Values recorded for columns the rig does not send (numbers: NaN)."""
+_FILL: dict[str, Any] = {"section": "", "segment": -1, "safety_flags": -1}
+"""Values recorded for columns the rig does not send (numbers: NaN; integers: -1, unknown)."""
 
 FLUSH_ROWS = 100
 """Rows per flushed batch: 1 s of 100 Hz telemetry."""
@@ -121,9 +122,10 @@ class Recorder:
                 record = dict(zip(columns, row, strict=True))
                 for name in missing:
                     record[name] = _FILL.get(name, math.nan)
-                segment = record.get("segment")
-                if isinstance(segment, float) and not math.isfinite(segment):
-                    record["segment"] = -1
+                for name in INTEGER_COLUMNS:
+                    value = record.get(name)
+                    if isinstance(value, float) and not math.isfinite(value):
+                        record[name] = -1
                 writer.append(record)
                 t = record.get("t")
                 if isinstance(t, float) and math.isfinite(t):

@@ -460,6 +460,8 @@ def session_view(ps: ParticipantSession) -> dict[str, Any]:
         if step.kind == "break" and ps.state == "active"
         else None,
         "trials_done": sum(t.status in ("completed", "ended_early") for t in ps.trials),
+        "trials_completed": sum(t.status == "completed" for t in ps.trials),
+        "trials_ended_early": sum(t.status == "ended_early" for t in ps.trials),
         "trials_total": n,
         "trials": trials,
         "demographics": {

@@ -2,7 +2,10 @@
 
 `steerlab run` builds one `ServiceSpec` per process (backend, sim node, controller node)
 and hands them to `Supervisor`. A service that exits is restarted after a back-off that
-doubles up to `max_backoff` and resets once the service has stayed up for a while. Every
+doubles up to `max_backoff` and resets once the service has stayed up for a while. A
+service that fails at start-up (exits within `startup_window`) twice in a row the same way
+(the same exit code and the same last line on its stderr, e.g. a bad setting's error) is
+not restarted again: the supervisor gives up on it and says why. Every
 start, exit and restart is printed and kept in `Supervisor.events`; the optional
 `on_change` callback lets the caller publish them (steerlab publishes them on zenoh as
 `health/supervisor`, so the console shows a restarted node). Ctrl-C or SIGTERM stops the
@@ -18,6 +21,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -46,6 +50,10 @@ class ServiceStatus:
     last_exit_code: int | None = None
     started_at: float | None = None
     """time.time() of the latest start."""
+    gave_up: str | None = None
+    """Why the supervisor stopped restarting it (None while it does)."""
+    startup_failure: tuple[int | None, str] | None = None
+    """(exit code, last stderr line) of the latest exit, if it came during start-up."""
 
 
 class Supervisor:
@@ -59,6 +67,7 @@ class Supervisor:
         max_backoff: float = 10.0,
         stable_after: float = 30.0,
         stop_timeout: float = 8.0,
+        startup_window: float = 15.0,
         on_change: Callable[[dict], None] | None = None,
         log: Callable[[str], None] | None = None,
     ) -> None:
@@ -72,11 +81,14 @@ class Supervisor:
         self.max_backoff = max_backoff
         self.stable_after = stable_after
         self.stop_timeout = stop_timeout
+        self.startup_window = startup_window
         self.on_change = on_change
         self.log = log or (lambda line: print(line, flush=True))
         self.status = {service.name: ServiceStatus(service.name) for service in services}
         self.events: list[dict] = []
         self._processes: dict[str, subprocess.Popen] = {}
+        self._stderr: dict[str, deque[str]] = {}
+        self._readers: dict[str, threading.Thread] = {}
         self._backoff = {service.name: min_backoff for service in services}
         self._next_start = dict.fromkeys(names, 0.0)
         self._stopping = threading.Event()
@@ -91,6 +103,7 @@ class Supervisor:
                     "restarts": max(status.starts - 1, 0),
                     "last_exit_code": status.last_exit_code,
                     "started_at": status.started_at,
+                    "gave_up": status.gave_up,
                 }
                 for name, status in self.status.items()
             },
@@ -100,15 +113,28 @@ class Supervisor:
     def _event(self, name: str, kind: str, **details) -> None:
         event = {"t": time.time(), "service": name, "event": kind, **details}
         self.events.append(event)
-        extra = " ".join(f"{key}={value}" for key, value in details.items())
+        extra = " ".join(
+            str(value) if key == "reason" else f"{key}={value}" for key, value in details.items()
+        )
         self.log(f"[supervisor] {name}: {kind} {extra}".rstrip())
         if self.on_change is not None:
             self.on_change(self.snapshot())
 
     def _start(self, service: ServiceSpec) -> None:
         env = {**os.environ, **service.env}
-        process = subprocess.Popen(service.argv, env=env)  # output goes to our terminal
+        # stdout goes to our terminal; stderr too, through a thread that keeps its last lines
+        process = subprocess.Popen(service.argv, env=env, stderr=subprocess.PIPE)
         self._processes[service.name] = process
+        lines: deque[str] = deque(maxlen=20)
+        self._stderr[service.name] = lines
+        reader = threading.Thread(
+            target=_forward,
+            args=(process.stderr, lines),
+            name=f"{service.name}-stderr",
+            daemon=True,
+        )
+        reader.start()
+        self._readers[service.name] = reader
         status = self.status[service.name]
         status.pid = process.pid
         status.running = True
@@ -127,16 +153,44 @@ class Supervisor:
                 if status.started_at and time.time() - status.started_at > self.stable_after:
                     self._backoff[service.name] = self.min_backoff
                 continue
+            if status.gave_up is not None:
+                continue
             if process is not None:
                 status.running = False
                 status.last_exit_code = process.returncode
                 del self._processes[service.name]
+                if self._gives_up(service.name, process.returncode):
+                    continue
                 delay = self._backoff[service.name]
                 self._next_start[service.name] = now + delay
                 self._backoff[service.name] = min(delay * 2, self.max_backoff)
                 self._event(service.name, "exited", code=process.returncode, restart_in=delay)
             if not self._stopping.is_set() and now >= self._next_start[service.name]:
                 self._start(service)
+
+    def _gives_up(self, name: str, code: int | None) -> bool:
+        """Note an exit; True (and said why) when it repeats a start-up failure."""
+        status = self.status[name]
+        reader = self._readers.pop(name, None)
+        if reader is not None:
+            reader.join(2.0)  # the last lines of a dead process are all there
+        lines = self._stderr.get(name) or ()
+        last = next((line for line in reversed(lines) if line.strip()), "").strip()
+        during_startup = (
+            status.started_at is not None and time.time() - status.started_at < self.startup_window
+        )
+        failure = (code, last) if during_startup else None
+        repeated = failure is not None and failure == status.startup_failure
+        status.startup_failure = failure
+        if not repeated:
+            return False
+        why = last or "no error output"
+        status.gave_up = (
+            f"failed at start-up twice the same way (exit code {code}): {why}; "
+            "fix it and start the lab again"
+        )
+        self._event(name, "gave up:", reason=status.gave_up)
+        return True
 
     def run(self, poll_interval: float = 0.2) -> None:
         """Supervise until `stop()` is called or SIGINT/SIGTERM arrives."""
@@ -175,6 +229,15 @@ class Supervisor:
             return
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, lambda *_: self.stop())
+
+
+def _forward(stream, lines: deque[str]) -> None:
+    """Copy a child's stderr to ours line by line, keeping the last ones."""
+    with stream:
+        for raw in iter(stream.readline, b""):
+            sys.stderr.buffer.write(raw)
+            sys.stderr.flush()
+            lines.append(raw.decode("utf-8", "replace").rstrip("\n"))
 
 
 def steerlab_command(*args: str) -> tuple[str, ...]:

@@ -135,7 +135,21 @@ def study_page(study_id: int, request: Request, login: LoginDep) -> Response:
 
 @router.get("/console/sessions/{session_id}")
 def session_page(session_id: int, request: Request, login: LoginDep) -> Response:
-    return _page(request, "session.html", login, page="session", session_id=session_id)
+    from backend.reachable import is_loopback, tablet_origin
+
+    settings = request.app.state.settings
+    origin = tablet_origin(
+        settings.host, settings.port, request.url.hostname or "", request.url.scheme
+    )
+    return _page(
+        request,
+        "session.html",
+        login,
+        page="session",
+        session_id=session_id,
+        tablet_origin=origin or "",
+        loopback_only=is_loopback(settings.host),
+    )
 
 
 @router.get("/console/rig")
@@ -365,8 +379,9 @@ def _tables(measures, query: StatsQuery) -> dict[str, Any]:
     return out
 
 
-def _questionnaire_summary(db: Session, study) -> dict[str, Any]:
-    """Scores per condition (mean, SD, n) and the nausea level of every drive."""
+def _questionnaire_summary(db: Session, study, lane_width: float) -> dict[str, Any]:
+    """Scores per condition (mean, SD, n) over the test drives of ``lane_width`` [m], like
+    Table 1 and the export; and the nausea level of every drive (the safety record)."""
     from sqlalchemy import select
 
     from backend.models import QuestionnaireResponse
@@ -383,7 +398,8 @@ def _questionnaire_summary(db: Session, study) -> dict[str, Any]:
         )
         for response in responses:
             trial = trials[response.trial_id]
-            for score in _SHOWN_SCORES.get(response.questionnaire, ()):
+            analysed = trial.kind == "test" and math.isclose(trial.lane_width, lane_width)
+            for score in _SHOWN_SCORES.get(response.questionnaire, ()) if analysed else ():
                 if score in response.scores:
                     by_condition.setdefault((trial.condition, score), []).append(
                         float(response.scores[score])
@@ -445,7 +461,7 @@ def statistics_data(
         "query": asdict(query),
         "trials": len(trials),
         "participants": len(study.participants),
-        "questionnaires": _questionnaire_summary(db, study),
+        "questionnaires": _questionnaire_summary(db, study, query.lane_width),
         "lane_widths": [],
         "tables": {},
     }

@@ -54,6 +54,13 @@ class GuidanceFlags(enum.IntFlag):
     """Emergency stop active: zero."""
     INVALID_INPUT = 16
     """The state or the law's output was NaN/inf: zero."""
+    STALE_TORQUE = 32
+    """Set by the sim node, never by the controller: no fresh guidance torque answered the
+    step, so none was applied (the controller was silent, late or gone)."""
+
+
+FORCED_ZERO_FLAGS = GuidanceFlags.WATCHDOG | GuidanceFlags.ESTOP | GuidanceFlags.INVALID_INPUT
+"""Flags of a torque the safety layer forced to (or towards) zero, whatever the law said."""
 
 
 _ALL_FLAGS = int(
@@ -62,6 +69,7 @@ _ALL_FLAGS = int(
     | GuidanceFlags.WATCHDOG
     | GuidanceFlags.ESTOP
     | GuidanceFlags.INVALID_INPUT
+    | GuidanceFlags.STALE_TORQUE
 )
 
 
@@ -563,6 +571,7 @@ class TrialStatus:
         "progress",
         "message",
         "unguided_time",
+        "forced_zero_time",
     )
 
     trial_id: str | None
@@ -580,19 +589,24 @@ class TrialStatus:
     unguided_time: float = 0.0
     """Trial time so far with no fresh guidance torque from the controller [s] (optional
     on the wire; in MAN the controller still answers, with zero)."""
+    forced_zero_time: float = 0.0
+    """Trial time so far whose applied torque the controller's safety layer forced to (or
+    towards) zero: e-stop, watchdog or invalid input (`FORCED_ZERO_FLAGS`) [s] (optional on
+    the wire)."""
 
     def __post_init__(self) -> None:
         if self.state not in TRIAL_STATES:
             raise ValueError(f"state must be one of {TRIAL_STATES}, got {self.state!r}")
         if self.trial_id is not None and not isinstance(self.trial_id, str):
             raise ValueError(f"trial_id must be a string or None, got {self.trial_id!r}")
-        for name in ("t", "s", "progress", "unguided_time"):
+        for name in ("t", "s", "progress", "unguided_time", "forced_zero_time"):
             value = _check_float(getattr(self, name), name)
             if not math.isfinite(value):
                 raise ValueError(f"{name} must be finite, got {value}")
             object.__setattr__(self, name, value)
-        if self.unguided_time < 0.0:
-            raise ValueError(f"unguided_time must be >= 0, got {self.unguided_time}")
+        for name in ("unguided_time", "forced_zero_time"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.progress <= 1.0:
             raise ValueError(f"progress must be in [0, 1], got {self.progress}")
         if not isinstance(self.message, str):

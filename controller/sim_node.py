@@ -10,7 +10,11 @@ hold, but only if it is fresh: it must answer a state of this trial at most
 torque: the demand passes through its own `controller.safety.SafetyFilter` (saturation and
 rate limit in trial time, the same `SafetyLimits` as the controller's) before it reaches the
 simulated wheel, and the clipped and rate-limited steps are counted in `health/sim`, so no
-message on `guidance/torque` can put more than the limit on the wheel. With
+message on `guidance/torque` can put more than the limit on the wheel. Every telemetry row
+carries `safety_flags`: the flags of the torques applied since the previous row (the
+controller's, and the sim's own filter's), plus `STALE_TORQUE` for steps without a fresh
+one; the trial status counts the time without a fresh torque (`unguided_time`) and the time
+the controller's safety layer forced it to zero (`forced_zero_time`). With
 `driver="wheel"` a person steers a hardware wheel: the angle from `wheel/state` replaces the
 wheel model (its motor is driven by the controller node's own safety layer).
 "stop" ends a trial as stopped, "abort" and "estop" as aborted; "reset" returns to idle.
@@ -32,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 
 from controller.health import RateLimitedLog, install_stop_signals
 from controller.messages import (
+    FORCED_ZERO_FLAGS,
     GuidanceCommand,
     GuidanceFlags,
     Health,
@@ -139,6 +144,10 @@ class _Trial:
     seq: int = 0
     unguided_steps: int = 0
     """Steps of this trial with no fresh guidance torque (the controller was silent)."""
+    forced_zero_steps: int = 0
+    """Steps whose fresh torque the safety layer forced to (or towards) zero."""
+    row_flags: int = 0
+    """`GuidanceFlags` of the steps since the last telemetry row (OR-ed)."""
 
 
 class SimCore:
@@ -215,15 +224,17 @@ class SimCore:
             trial_id = trial.command.trial_id
             progress = self.progress()
             unguided = trial.unguided_steps * self.options.period
+            forced_zero = trial.forced_zero_steps * self.options.period
         else:
-            trial_id, t, s, progress, unguided = (
+            trial_id, t, s, progress, unguided, forced_zero = (
                 self.status.trial_id,
                 self.status.t,
                 self.status.s,
                 self.status.progress,
                 self.status.unguided_time,
+                self.status.forced_zero_time,
             )
-        self.status = TrialStatus(trial_id, state, t, s, progress, message, unguided)
+        self.status = TrialStatus(trial_id, state, t, s, progress, message, unguided, forced_zero)
         return self.status
 
     def progress(self) -> float:
@@ -326,6 +337,8 @@ class SimCore:
         if self.trial.seq % self.options.steps_per_row != 0:
             return None
         row = self.trial.run.telemetry_row()
+        row["safety_flags"] = self.trial.row_flags
+        self.trial.row_flags = 0
         self._rows.append(tuple(row[c] for c in self.columns))
         if len(self._rows) >= self.options.telemetry_batch:
             batch = Telemetry(self.columns, tuple(self._rows))
@@ -347,10 +360,15 @@ class SimCore:
         )
         if fresh:
             self.fresh_torque_steps += 1
+            trial.row_flags |= command.flags
+            if command.flags & FORCED_ZERO_FLAGS:
+                trial.forced_zero_steps += 1
         else:
             self.stale_torque_steps += 1
             trial.unguided_steps += 1
+            trial.row_flags |= int(GuidanceFlags.STALE_TORQUE)
         decided = trial.safety.apply(trial.run.t, command.torque if fresh else 0.0)
+        trial.row_flags |= int(decided.flags)
         if decided.flags & GuidanceFlags.SATURATED:
             self.clamped_torque_steps += 1
         if decided.flags & GuidanceFlags.RATE_LIMITED:

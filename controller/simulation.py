@@ -439,6 +439,7 @@ def telemetry_frame(
             "steering_wheel_rate": data["steering_wheel_rate"],
             "driver_torque": data["driver_torque"],
             "guidance_torque": data["guidance_torque"],
+            "safety_flags": np.zeros(len(s), dtype=np.int32),  # no rig safety layer here
             "tlc": np.asarray(tlc, dtype=float).reshape(len(s)),
             "segment": segment,
             "section": np.asarray(SECTIONS, dtype=object)[road.section_codes[segment]],
@@ -668,6 +669,11 @@ class TrialRun:
             st.lane_width,
             self.model.vehicle.front_track,
         )
-        row = {name: getattr(st, name) for name in TELEMETRY_COLUMNS if name != "tlc"}
+        row = {
+            name: getattr(st, name)
+            for name in TELEMETRY_COLUMNS
+            if name not in ("tlc", "safety_flags")
+        }
         row["tlc"] = float(tlc)
+        row["safety_flags"] = 0  # the sim node fills in what the rig's safety layer did
         return {name: row[name] for name in TELEMETRY_COLUMNS}

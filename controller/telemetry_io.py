@@ -1,7 +1,11 @@
 """Telemetry files: one Parquet file per trial at 100 Hz, with the trial's metadata inside.
 
-The columns are the architecture's telemetry table plus ``steering_wheel_rate`` and
-``section`` (:data:`TELEMETRY_COLUMNS`, units in :data:`TELEMETRY_UNITS`). The trial
+The columns are the architecture's telemetry table plus ``steering_wheel_rate``,
+``safety_flags`` and ``section`` (:data:`TELEMETRY_COLUMNS`, units in :data:`TELEMETRY_UNITS`).
+``safety_flags`` is the `controller.messages.GuidanceFlags` bit field of every guidance torque
+the sim applied since the previous row (OR-ed), plus ``STALE_TORQUE`` for steps it applied
+none: what the safety layer did to the guidance, row by row (0 in the in-silico study,
+which has no rig safety layer). The trial
 metadata (participant, condition, lane width, kind, protocol, seed, vehicle width, software
 version, ...) is stored as JSON under the key ``steerlab`` of the file's key-value metadata.
 
@@ -50,6 +54,7 @@ TELEMETRY_UNITS: dict[str, str] = {
     "steering_wheel_rate": "rad/s",
     "driver_torque": "N·m",
     "guidance_torque": "N·m",
+    "safety_flags": "-",
     "tlc": "s",
     "segment": "-",
     "section": "-",
@@ -61,13 +66,21 @@ TELEMETRY_COLUMNS: tuple[str, ...] = tuple(TELEMETRY_UNITS)
 
 TELEMETRY_NUMERIC_COLUMNS: tuple[str, ...] = tuple(c for c in TELEMETRY_COLUMNS if c != "section")
 """The numeric columns, in order: a binary telemetry row (``controller.messages``) is a
-tuple of these; ``segment`` is an integer, every other one a float64."""
+tuple of these (``segment`` last); ``segment`` and ``safety_flags`` are integers, every
+other one a float64."""
+
+INTEGER_COLUMNS: tuple[str, ...] = ("safety_flags", "segment")
+"""The int32 columns of a telemetry file."""
 
 SCHEMA = pa.schema(
     [
         pa.field(
             name,
-            pa.int32() if name == "segment" else pa.string() if name == "section" else pa.float64(),
+            pa.int32()
+            if name in INTEGER_COLUMNS
+            else pa.string()
+            if name == "section"
+            else pa.float64(),
             nullable=False,
         )
         for name in TELEMETRY_COLUMNS
@@ -95,7 +108,7 @@ def _table_from_frame(frame: pd.DataFrame, schema: pa.Schema) -> pa.Table:
         values = frame[field.name]
         if field.name == "section":
             arrays.append(pa.array(values.astype(str).tolist(), type=pa.string()))
-        elif field.name == "segment":
+        elif field.name in INTEGER_COLUMNS:
             arrays.append(pa.array(np.asarray(values, dtype=np.int32), type=pa.int32()))
         else:
             arrays.append(pa.array(np.asarray(values, dtype=np.float64), type=pa.float64()))
@@ -206,7 +219,7 @@ class TelemetryStreamWriter:
         for field, values in zip(SCHEMA, columns, strict=True):
             if field.name == "section":
                 arrays.append(pa.array([str(v) for v in values], type=pa.string()))
-            elif field.name == "segment":
+            elif field.name in INTEGER_COLUMNS:
                 arrays.append(pa.array([int(v) for v in values], type=pa.int32()))
             else:
                 arrays.append(pa.array([float(v) for v in values], type=pa.float64()))

@@ -75,7 +75,17 @@ def build_services(args: argparse.Namespace, settings, password: str | None):
             if not args.no_demo:
                 env["STEERLAB_SERVER__DEMO"] = "true"
             # the backend joins the same zenoh network as the nodes (e.g. a router)
-            argv = steerlab_command("serve", "--host", host, "--port", str(port), *rig_options)
+            access_log = settings.data_dir / "logs" / "access.log"  # not the terminal
+            argv = steerlab_command(
+                "serve",
+                "--host",
+                host,
+                "--port",
+                str(port),
+                "--access-log",
+                str(access_log),
+                *rig_options,
+            )
             specs.append(ServiceSpec("backend", argv, env))
         elif name == "viewer":
             if settings.viewer.enabled:
@@ -89,16 +99,23 @@ def build_services(args: argparse.Namespace, settings, password: str | None):
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
     import threading
     import time
 
     from backend.commands.sim import rig_settings
+    from backend.core.setting_checks import run_setting_problems
     from backend.supervisor import Supervisor
     from controller.messages import Health
     from controller.zenoh_session import health_key, make_config
 
     settings = rig_settings(args)
     services = parse_services(args.services)
+    problems = run_setting_problems(settings, port=args.port or settings.port, services=services)
+    if problems:  # before any service starts: nothing would come up right
+        for line in problems:
+            print(f"steerlab: bad setting {line}", file=sys.stderr)
+        return 2
     password = None
     if "backend" in services:
         password = settings.admin_password
@@ -131,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
                 values[f"{name}_running"] = status["running"]
                 values[f"{name}_restarts"] = status["restarts"]
                 values[f"{name}_last_exit_code"] = status["last_exit_code"]
+                values[f"{name}_gave_up"] = status["gave_up"]
             if snapshot["events"]:
                 last = snapshot["events"][-1]
                 values["last_event"] = f"{last['service']} {last['event']}"

@@ -29,6 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-rig", action="store_true", help="do not join the zenoh network (API only, no trials)"
     )
+    parser.add_argument(
+        "--access-log",
+        default=None,
+        metavar="FILE",
+        help="write the HTTP access log to FILE instead of the terminal (steerlab run does)",
+    )
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -71,7 +77,31 @@ def run(args: argparse.Namespace) -> int:
         host=settings.host,
         port=settings.port,
         log_level="info",
+        log_config=log_config(args.access_log),
         proxy_headers=False,
         server_header=False,
     )
     return 0
+
+
+def log_config(access_log: str | None) -> dict:
+    """uvicorn's logging, with the access lines in ``access_log`` when given: the terminal
+    of `steerlab run` then shows the lab's events, not a line per console poll."""
+    import copy
+    from pathlib import Path
+
+    from uvicorn.config import LOGGING_CONFIG
+
+    config = copy.deepcopy(LOGGING_CONFIG)
+    if access_log is not None:
+        Path(access_log).parent.mkdir(parents=True, exist_ok=True)
+        config["handlers"]["access"] = {
+            "class": "logging.FileHandler",
+            "formatter": "access",
+            "filename": str(access_log),
+        }
+        config["formatters"]["access"]["use_colors"] = False
+        config["formatters"]["access"]["fmt"] = (
+            '%(asctime)s %(client_addr)s - "%(request_line)s" %(status_code)s'
+        )
+    return config

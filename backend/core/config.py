@@ -11,7 +11,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -92,6 +92,16 @@ class Settings(BaseSettings):
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
     server: ServerSettings = Field(default_factory=ServerSettings)
     viewer: ViewerSettings = Field(default_factory=ViewerSettings)
+
+    @field_validator("admin_password")
+    @classmethod
+    def _admin_password_rule(cls, value: str | None) -> str | None:
+        # the same rule as every experimenter password, checked before anything starts
+        from backend.auth import MIN_PASSWORD_LENGTH
+
+        if value and len(value) < MIN_PASSWORD_LENGTH:
+            raise ValueError(f"must have at least {MIN_PASSWORD_LENGTH} characters")
+        return value
 
     @property
     def resolved_database_url(self) -> str:

@@ -68,6 +68,8 @@ class ParticipantPublic(BaseModel):
     state: str
     stop_reason: str | None
     trials_done: int
+    trials_ended_early: int = 0
+    """Of the drives done, those that ended early (accepted partial or to repeat)."""
     trials_total: int
     replaces: str | None
     """Code of the withdrawn participant this one replaces."""

@@ -330,10 +330,10 @@ def test_one_participant_through_the_paper_protocol_on_a_real_rig(tmp_path: Path
 
         trial5 = wait_for(ended_early, 20, "the e-stopped trial to end")
         (run5,) = trial5["runs"]
-        assert run5["end_state"] == "aborted" and "emergency" in run5["end_message"]
+        assert run5["end_state"] == "emergency_stop" and "emergency" in run5["end_message"]
         frame5, meta5 = read_telemetry(data_dir / run5["telemetry_path"])
         assert 50 <= len(frame5) == run5["rows"] < CRASH_DURATION * 100
-        assert meta5["ended_early"] is True and meta5["end_state"] == "aborted"
+        assert meta5["ended_early"] is True and meta5["end_state"] == "emergency_stop"
         kinds = {a["kind"] for a in api.ok("GET", "/api/alerts") if a["session_id"] == sid5}
         assert {"estop", "trial_ended_early"} <= kinds
         api.ok("POST", "/api/rig/reset")

@@ -56,6 +56,7 @@ def test_back_off_doubles_for_a_crash_loop():
         [ServiceSpec("crasher", (sys.executable, "-c", "raise SystemExit(3)"))],
         min_backoff=0.05,
         max_backoff=0.2,
+        startup_window=0.0,  # crashes of a service that was up: never given up on
         log=lambda line: None,
     )
     thread = threading.Thread(target=supervisor.run, kwargs={"poll_interval": 0.01})
@@ -92,3 +93,58 @@ def test_rejects_bad_service_lists():
         Supervisor([])
     with pytest.raises(ValueError, match="unique"):
         Supervisor([ServiceSpec("a", SLEEPER), ServiceSpec("a", SLEEPER)])
+
+
+def test_gives_up_on_a_service_that_fails_at_start_up_twice_the_same_way():
+    # a bad setting: the same error, the same exit code, right after each start
+    failing = (
+        sys.executable,
+        "-c",
+        "import sys\nprint('Traceback (most recent call last): ...', file=sys.stderr)\n"
+        "print('ValueError: password must have at least 8 characters', file=sys.stderr)\n"
+        "raise SystemExit(1)",
+    )
+    lines = []
+    supervisor = Supervisor(
+        [ServiceSpec("backend", failing), ServiceSpec("node", SLEEPER)],
+        min_backoff=0.05,
+        log=lines.append,
+    )
+    thread = threading.Thread(target=supervisor.run, kwargs={"poll_interval": 0.02})
+    thread.start()
+    try:
+        assert _wait_for(lambda: supervisor.status["backend"].gave_up is not None)
+        time.sleep(0.3)  # it is not started a third time
+        assert supervisor.status["backend"].starts == 2
+        assert supervisor.status["node"].running  # the others go on
+    finally:
+        supervisor.stop()
+        thread.join(15)
+    reason = supervisor.snapshot()["services"]["backend"]["gave_up"]
+    assert "twice" in reason and "exit code 1" in reason
+    assert "ValueError: password must have at least 8 characters" in reason
+    assert any(
+        line.startswith("[supervisor] backend: gave up: failed at start-up") for line in lines
+    )
+
+
+def test_a_different_failure_each_time_is_restarted():
+    counter = f"{os.getpid()}-{time.monotonic_ns()}"
+    varying = (
+        sys.executable,
+        "-c",
+        "import sys, time\n"
+        f"print('attempt', time.monotonic_ns(), {counter!r}, file=sys.stderr)\n"
+        "raise SystemExit(1)",
+    )
+    supervisor = Supervisor(
+        [ServiceSpec("flaky", varying)], min_backoff=0.02, max_backoff=0.05, log=lambda line: None
+    )
+    thread = threading.Thread(target=supervisor.run, kwargs={"poll_interval": 0.01})
+    thread.start()
+    try:
+        assert _wait_for(lambda: supervisor.status["flaky"].starts >= 4)
+    finally:
+        supervisor.stop()
+        thread.join(15)
+    assert supervisor.status["flaky"].gave_up is None

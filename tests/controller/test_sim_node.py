@@ -206,3 +206,35 @@ def test_final_status_reports_the_time_without_guidance():
     assert final.state == "finished"
     # Answers stay fresh for the 20 ms staleness limit after the last one, then none.
     assert final.unguided_time == pytest.approx((100 - 20 - 20) * DT, abs=2 * DT)
+
+
+def test_rows_carry_the_safety_flags_of_the_torques_they_applied():
+    # 30 answers from a controller whose safety layer works normally, then 30 under an
+    # e-stop (zero torque, ESTOP), then silence: flags per row, forced-zero time per trial.
+    from controller.messages import GuidanceFlags
+
+    core = started(duration=0.1)
+    messages = list(core.first_messages())
+    steps = 0
+    while core.running:
+        state = of_type(messages, VehicleState)[-1]
+        if steps < 30:
+            flags, torque = GuidanceFlags.RATE_LIMITED, 0.1
+        elif steps < 60:
+            flags, torque = GuidanceFlags.ESTOP, 0.0
+        else:
+            flags = None
+        if flags is not None:
+            core.handle_torque(GuidanceCommand(state.seq, state.t, torque, "TLC", flags).to_bytes())
+        messages += core.step(steps * DT)
+        steps += 1
+    rows = [r for b in of_type(messages, Telemetry) for r in b.records()]
+    flags = {round(r["t"] * 1000): int(r["safety_flags"]) for r in rows}
+    assert flags[0] == 0  # the row at t = 0 comes before any step
+    assert flags[20] == GuidanceFlags.RATE_LIMITED  # steps 10..19
+    assert flags[50] == GuidanceFlags.ESTOP  # steps 40..49
+    assert flags[100] == GuidanceFlags.STALE_TORQUE  # steps 90..99: the answers are too old
+    final = of_type(messages, TrialStatus)[-1]
+    # the last e-stopped answer is held (fresh) for 20 more steps, then it is stale
+    assert final.forced_zero_time == pytest.approx((30 + 20) * DT, abs=2 * DT)
+    assert final.unguided_time == pytest.approx((100 - 60 - 20) * DT, abs=2 * DT)

@@ -39,6 +39,7 @@ def _frame(n: int = 250, seed: int = 0) -> pd.DataFrame:
     data["t"] = np.arange(n) * 0.01
     data["tlc"][::7] = np.inf  # parallel driving
     data["segment"] = rng.integers(0, 5, n).astype(np.int32)
+    data["safety_flags"] = rng.integers(0, 64, n).astype(np.int32)
     data["section"] = np.where(data["segment"] % 2 == 0, "straight", "curve")
     return pd.DataFrame(data)[list(TELEMETRY_COLUMNS)]
 

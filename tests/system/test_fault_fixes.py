@@ -185,6 +185,55 @@ def test_a_short_unguided_start_is_not_a_lost_controller(tmp_path: Path) -> None
         assert db.get(TrialRun, active.run_id).status == "finished"
 
 
+def test_a_guided_drive_forced_to_zero_is_never_completed(tmp_path: Path) -> None:
+    # The controller answered every state, but its safety layer held the torque at zero
+    # (a latched e-stop): a distinct outcome, ended early, and the live alarm said so.
+    lab, active = _lab_with_running_run(tmp_path)
+    active.guided = True
+    now = time.monotonic()
+    lab.health["sim"] = (Health("sim", 5.0, {}), now)
+    lab.health["controller"] = (Health("controller", 5.0, {"estop": True}), now)
+    lab.on_status(TrialStatus("R1", "running", t=3.0, forced_zero_time=3.0))
+    lab.on_status(TrialStatus("R1", "running", t=3.5, forced_zero_time=3.5))
+    alarm = lab.live()["guidance_alarm"]
+    assert alarm["cause"] == "safety" and "press Stop" in alarm["message"]
+    assert "controller node reports an emergency stop" in lab.live()["start_blocked"]
+    lab.settings.server.trial_grace = 0.0
+    lab.on_status(TrialStatus("R1", "finished", t=9.0, forced_zero_time=9.0))
+    deadline = time.monotonic() + 5
+    while lab.active_run_id() is not None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    with session_scope(lab.factory) as db:
+        run = db.get(TrialRun, active.run_id)
+        assert (run.status, run.end_state) == ("ended_early", "guidance_zeroed")
+        assert "9.00 s" in run.end_message
+        assert run.trial.status == "ended_early"
+    assert lab.live()["guidance_alarm"] is None  # no drive, no alarm
+
+
+def test_a_manual_drive_under_an_estop_stands(tmp_path: Path) -> None:
+    lab, active = _lab_with_running_run(tmp_path)  # guided is False: a MAN drive
+    lab.settings.server.trial_grace = 0.0
+    lab.on_status(TrialStatus("R1", "running", t=3.0, forced_zero_time=3.0))
+    lab.on_status(TrialStatus("R1", "running", t=3.5, forced_zero_time=3.5))
+    assert lab.live()["guidance_alarm"] is None
+    lab.on_status(TrialStatus("R1", "finished", t=9.0, forced_zero_time=9.0))
+    deadline = time.monotonic() + 5
+    while lab.active_run_id() is not None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    with session_scope(lab.factory) as db:
+        assert db.get(TrialRun, active.run_id).status == "finished"
+
+
+def test_a_stale_estop_report_of_a_lost_node_does_not_block(tmp_path: Path) -> None:
+    lab = Lab(Settings(data_dir=tmp_path), _factory(tmp_path), connect_rig=False)
+    old = time.monotonic() - NODE_TIMEOUT - 1.0
+    lab.health["controller"] = (Health("controller", 5.0, {"estop": True}), old)
+    assert lab.start_blocker() is None
+    lab.health["controller"] = (Health("controller", 6.0, {"estop": True}), time.monotonic())
+    assert "press Reset rig" in lab.start_blocker()
+
+
 def test_lost_sim_ends_the_run_at_once(tmp_path: Path) -> None:
     lab, active = _lab_with_running_run(tmp_path)
     lab.health["controller"] = (Health("controller", 5.0, {}), time.monotonic())

@@ -32,6 +32,7 @@ def participant_public(participant: Participant) -> ParticipantPublic:
         state=ps.state,
         stop_reason=ps.stop_reason,
         trials_done=sum(t.status in ("completed", "ended_early") for t in ps.trials),
+        trials_ended_early=sum(t.status == "ended_early" for t in ps.trials),
         trials_total=len(ps.trials),
         replaces=replaced,
     )

@@ -174,3 +174,17 @@ def tablet_code(
     audit(db, who.actor, "tablet.code", f"session:{ps.id}")
     db.commit()
     return TabletCodePublic(code=code, expires_at=expires.isoformat(), session_id=ps.id)
+
+
+@router.post("/{session_id}/tablet/unpair")
+def tablet_unpair(session_id: int, who: ExperimenterDep, db: SessionDep) -> dict[str, Any]:
+    """Unpair every tablet of this session (it returns to its code screen): hand it on."""
+    ps = sessions.get_session(db, session_id)
+    revoked = 0
+    for pairing in db.scalars(select(TabletPairing).where(TabletPairing.session_id == ps.id)):
+        if not pairing.revoked:
+            pairing.revoked = True
+            revoked += 1
+    audit(db, who.actor, "tablet.unpair", f"session:{ps.id}", pairings=revoked)
+    db.commit()
+    return {"unpaired": revoked}

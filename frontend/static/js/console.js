@@ -11,6 +11,7 @@ const KIND_NAMES = {
   watchdog: "Watchdog",
   recording_error: "Recording error",
   service_down: "Service down",
+  guidance_lost: "Guidance lost",
 };
 
 document.getElementById("logout").addEventListener("click", async () => {
@@ -32,7 +33,8 @@ export function setStoredAlerts(list) {
 }
 
 const heard = new Set();
-function beep() {
+/** A short two-tone chime (also for the end of a break). */
+export function beep() {
   // a short two-tone chime for a new critical alert (browsers allow it after a click on the page)
   try {
     const audio = new AudioContext();

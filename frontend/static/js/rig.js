@@ -1,22 +1,25 @@
 // steerlab: the rig health page — both nodes, loop rates, latency, dropped messages.
 import { api, el, every, fmt } from "/static/js/api.js";
 import { setDerivedAlerts, setStoredAlerts } from "/static/js/console.js";
-import { healthAlerts, NODES, supervisedServices } from "/static/js/health.js";
+import { healthAlerts, level, NODES, rateText, supervisedServices, THRESHOLDS } from "/static/js/health.js";
 
 const ROWS = {
   sim: [
-    ["Step rate", (v) => `${fmt(v.step_rate_hz, 0)} / ${fmt(v.target_rate_hz, 0)} Hz`],
-    ["Late steps (last second)", (v) => v.late_steps_window ?? "–"],
-    ["Worst lateness", (v) => `${fmt(v.max_lateness_ms, 2)} ms`],
+    ["Now", (v) => rateText("sim", v)],
+    ["Step rate", (v) => (v.trial_state === "running" ? `${fmt(v.step_rate_hz, 0)} / ${fmt(v.target_rate_hz, 0)} Hz` : "idle")],
+    ["Late steps (last second)", (v) => v.late_steps_window ?? "–", "late_steps_window"],
+    ["Worst lateness", (v) => `${fmt(v.max_lateness_ms, 2)} ms`, "max_lateness_ms"],
     ["Stale torque steps", (v) => v.stale_torque_steps ?? "–"],
     ["Malformed messages", (v) => v.malformed ?? "–"],
     ["Trial", (v) => `${v.trial_state ?? "–"} ${v.trial_id ?? ""}`],
   ],
   controller: [
     ["Condition", (v) => v.condition ?? "–"],
+    ["Now", (v) => rateText("controller", v)],
     ["Loop rate", (v) => `${fmt(v.loop_rate_hz, 0)} Hz`],
-    ["States answered", (v) => `${fmt(v.state_rate_hz, 0)} Hz`],
-    ["Latency p50 / p99 / max", (v) => `${fmt(v.latency_p50_ms, 2)} / ${fmt(v.latency_p99_ms, 2)} / ${fmt(v.latency_max_ms, 2)} ms`],
+    ["States answered", (v) => (v.state_rate_hz >= 1 ? `${fmt(v.state_rate_hz, 0)} Hz` : "idle")],
+    ["Latency p50 / p99", (v) => `${fmt(v.latency_p50_ms, 2)} / ${fmt(v.latency_p99_ms, 2)} ms`, "latency_p99_ms"],
+    ["Latency max", (v) => `${fmt(v.latency_max_ms, 2)} ms`, "latency_max_ms"],
     ["Dropped states", (v) => v.dropped_states ?? "–"],
     ["Malformed messages", (v) => v.malformed ?? "–"],
     ["Watchdog trips", (v) => v.watchdog_trips ?? "–"],
@@ -50,7 +53,12 @@ function render(live) {
     return el("section", { class: "card health-node", "data-node": node },
       el("h3", {}, el("span", { class: `dot ${h && h.alive ? "on" : ""}` }), node,
         el("span", { class: `badge ${h && h.alive ? "ok" : "offline"}` }, h && h.alive ? "online" : "offline")),
-      h ? el("dl", { class: "kv" }, ...rows.flatMap(([name, get]) => [el("dt", {}, name), el("dd", {}, get(values))]),
+      h ? el("dl", { class: "kv" }, ...rows.flatMap(([name, get, figure]) => {
+        const grade = figure ? level(figure, values[figure]) : null;
+        const limits = figure ? THRESHOLDS[figure] : null;
+        return [el("dt", {}, name), el("dd", { class: grade ? `level-${grade}` : null, "data-level": grade,
+          title: limits ? `amber above ${limits[0]}, red above ${limits[1]}` : null }, get(values))];
+      }),
         el("dt", {}, "Last report"), el("dd", {}, `${fmt(h.age_s, 1)} s ago`))
         : el("p", { class: "muted" }, "No health report received."));
   }));

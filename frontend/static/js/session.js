@@ -1,8 +1,8 @@
 // steerlab: the session page — what happens now and next, the rig controls, live readouts,
 // the break timer, tablet pairing, the drive list, rig health and the 3D view.
 import { api, el, every, fmt } from "/static/js/api.js";
-import { setDerivedAlerts, setStoredAlerts } from "/static/js/console.js";
-import { healthAlerts, NODES, supervisedServices } from "/static/js/health.js";
+import { beep, setDerivedAlerts, setStoredAlerts } from "/static/js/console.js";
+import { healthAlerts, level, NODES, rateText, supervisedServices } from "/static/js/health.js";
 
 const root = document.getElementById("session-root");
 const sessionId = root.dataset.sessionId;
@@ -67,7 +67,9 @@ function renderSession() {
   document.title = `${view.participant_code} · session · steerlab`;
   $("session-state").textContent = view.state + (view.stop_reason ? `: ${view.stop_reason}` : "");
   $("session-state").className = `badge ${view.state}`;
-  $("session-sequence").textContent = `sequence #${view.sequence_index + 1} (${view.sequence_label}) · ${view.trials_done} of ${view.trials_total} drives done`;
+  // a drive that ended early is not a completed one: counted apart
+  const early = view.trials_ended_early ? ` · ${view.trials_ended_early} ended early` : "";
+  $("session-sequence").textContent = `sequence #${view.sequence_index + 1} (${view.sequence_label}) · ${view.trials_completed} of ${view.trials_total} drives completed${early}`;
   $("back-to-study").href = `/console/studies/${view.study_id}`;
 
   const [nowWhat, nowDetail] = view.state === "active" ? stepText(view.current_step)
@@ -94,6 +96,7 @@ function renderStepActions() {
   const key = JSON.stringify([view.step_index, view.state, due && due.status]);
   if (key === shownStep) return;
   shownStep = key;
+  $("control-error").textContent = ""; // an error about the step before no longer applies
   box.replaceChildren();
   if (!step) return;
   if (step.kind === "consent") {
@@ -179,10 +182,11 @@ async function showPaperForm(name) {
   $("step-actions").append(form);
 }
 
+let breakChimed = null; // the break whose end was announced
 function renderBreak() {
   const card = $("break-card");
   clearInterval(breakTimer);
-  if (!view.break_ends_at) { card.hidden = true; return; }
+  if (!view.break_ends_at) { card.hidden = true; $("break-over").hidden = true; return; }
   card.hidden = false;
   const ends = new Date(view.break_ends_at).getTime();
   const tick = () => {
@@ -190,6 +194,11 @@ function renderBreak() {
     $("break-timer").textContent = `${Math.floor(left / 60)}:${String(left % 60).padStart(2, "0")}`;
     $("btn-end-break").disabled = left > 0;
     $("btn-end-break-early").hidden = left === 0;
+    $("break-over").hidden = left > 0;
+    if (left === 0 && breakChimed !== view.break_ends_at) {
+      breakChimed = view.break_ends_at; // once per break, also across the 2 s reloads
+      beep();
+    }
   };
   tick();
   breakTimer = setInterval(tick, 500);
@@ -220,9 +229,19 @@ function renderControls() {
   const due = dueTrial();
   const running = runningTrial();
   const rigBusy = live && live.active_run_id !== null && live.active_run_id !== undefined;
-  $("btn-start").disabled = !due || rigBusy;
+  // the server refuses a start while the e-stop is latched (409); the button says why first
+  const blocked = live && live.start_blocked;
+  $("btn-start").disabled = !due || rigBusy || Boolean(blocked);
+  $("btn-start").title = blocked || "";
+  $("start-blocked").textContent = due && !rigBusy && blocked ? blocked : "";
+  // between the rig's end of a drive and the session's next reload the drive is "ending",
+  // not one to start again
+  const lastRun = due && due.runs.length ? due.runs[due.runs.length - 1] : null;
+  const ending = lastRun && ["starting", "running"].includes(lastRun.status);
+  $("btn-start").disabled = $("btn-start").disabled || Boolean(ending);
   $("btn-start").textContent = running ? `${running.label} driving…`
-    : due && due.runs.length ? `Start ${due.label} again` : due ? `Start ${due.label}` : "Start";
+    : ending ? `${due.label} ending…`
+      : lastRun ? `Start ${due.label} again` : due ? `Start ${due.label}` : "Start";
   $("btn-stop").disabled = !running;
   $("btn-abort").disabled = !running;
 }
@@ -264,12 +283,28 @@ async function loadTabletStatus() {
     $("pair-block").replaceChildren(el("p", { class: "muted" }, "The tablet is paired and shows the participant's questionnaires."));
   }
   pairedShown = status.paired_at;
+  $("btn-unpair").hidden = !status.paired;
+  $("btn-pair").textContent = status.paired || status.code_pending ? "Show a new pairing code" : "Show a pairing code";
 }
+
+$("btn-unpair").addEventListener("click", async () => {
+  try {
+    await api("POST", `/api/sessions/${sessionId}/tablet/unpair`);
+    $("pair-block").replaceChildren(el("p", { class: "muted" }, "Unpaired: the tablet shows its code screen again."));
+    pairedShown = null;
+    loadTabletStatus();
+  } catch (err) {
+    $("pair-block").replaceChildren(el("p", { class: "form-error" }, err.message));
+  }
+});
 
 $("btn-pair").addEventListener("click", async () => {
   try {
     const pairing = await api("POST", `/api/sessions/${sessionId}/tablet-code`);
-    const link = `${location.origin}/tablet#code=${pairing.code}`;
+    // the console may run on the server itself: the link needs an address the tablet reaches
+    const link = `${root.dataset.tabletOrigin || location.origin}/tablet#code=${pairing.code}`;
+    const unreachable = root.dataset.loopbackOnly !== "true" ? null : el("div", { class: "small stale-note", id: "pair-loopback" },
+      "This server listens on this computer only (127.0.0.1): a tablet elsewhere cannot reach it. Start it with --host 0.0.0.0 to pair a tablet over the lab network.");
     const expires = new Date(pairing.expires_at);
     $("pair-block").replaceChildren(el("div", { class: "pair-block" },
       el("img", { src: `/console/qr.svg?text=${encodeURIComponent(link)}`, alt: "QR code of the pairing link" }),
@@ -277,7 +312,7 @@ $("btn-pair").addEventListener("click", async () => {
         el("div", { class: "small muted" }, "Type this code on the tablet"),
         el("div", { class: "pair-code", id: "pair-code" }, pairing.code),
         el("div", { class: "small" }, "or open ", el("a", { href: link, id: "pair-link", target: "_blank" }, link)),
-        el("div", { class: "small muted" }, `valid until ${expires.toLocaleTimeString()} · one tablet, once`))));
+        el("div", { class: "small muted" }, `valid until ${expires.toLocaleTimeString()} · one tablet, once`), unreachable)));
     loadTabletStatus();
   } catch (err) {
     $("pair-block").replaceChildren(el("p", { class: "form-error" }, err.message));
@@ -370,12 +405,14 @@ function renderHealthMini() {
   $("health-mini").replaceChildren(...NODES.map((node) => {
     const h = health[node];
     const v = (h && h.values) || {};
-    const rate = node === "sim" ? v.step_rate_hz : v.loop_rate_hz;
+    const p99 = level("latency_p99_ms", v.latency_p99_ms);
+    const late = level("late_steps_window", v.late_steps_window);
     return el("div", { class: "row", style: "margin-bottom:0.3rem", "data-node": node },
       el("span", { class: `dot ${h && h.alive ? "on" : ""}` }),
       el("strong", {}, node), h && h.alive ? "online" : "offline",
-      h ? el("span", { class: "muted" }, `${fmt(rate, 0)} Hz`) : null,
-      node === "controller" && h ? el("span", { class: "muted" }, `p99 ${fmt(v.latency_p99_ms, 2)} ms · dropped ${v.dropped_states ?? "–"}`) : null,
+      h ? el("span", { class: "muted", "data-rate": node }, rateText(node, v)) : null,
+      node === "sim" && h && v.trial_state === "running" ? el("span", { class: late ? `level-${late}` : "muted" }, `late ${v.late_steps_window ?? "–"}/s`) : null,
+      node === "controller" && h && v.state_rate_hz >= 1 ? el("span", { class: p99 ? `level-${p99}` : "muted" }, `p99 ${fmt(v.latency_p99_ms, 2)} ms`) : null,
       restarts[node] ? el("span", { class: "badge offline", "data-restarts": restarts[node] },
         `restarted ${restarts[node]}×`) : null);
   }));

@@ -90,11 +90,26 @@ function downloads() {
   );
 }
 
+/** A rejected filter: the server's reason, and nothing left on the page from other filters. */
+function showRejected(message) {
+  const none = () => el("p", { class: "muted" }, "Nothing shown for these filters.");
+  $("stats-error").textContent = `These filters were rejected: ${message}`;
+  for (const id of ["table-paper", "table-within", "q-scores", "q-nausea", "figures", "downloads"]) {
+    $(id).replaceChildren(none());
+  }
+}
+
 async function load() {
   $("stats-error").textContent = "";
   $("table-paper").replaceChildren(el("p", { class: "muted" }, "Computing…"));
   $("table-within").replaceChildren(el("p", { class: "muted" }, "Computing…"));
-  const data = await api("GET", `${base}/data?${query()}`);
+  let data;
+  try {
+    data = await api("GET", `${base}/data?${query()}`);
+  } catch (err) {
+    showRejected(err.message);
+    return;
+  }
   $("stats-title").textContent = `Statistics · ${data.study}`;
   $("stats-meta").textContent = `${data.participants} participants · ${data.trials} recorded drives` +
     (data.tlc_cap ? ` · infinite TLC capped at ${data.tlc_cap} s` : "");

@@ -36,7 +36,8 @@ async function loadParticipants() {
     el("td", {},
       el("div", { class: "progress", title: `${p.trials_done} of ${p.trials_total} drives` },
         el("div", { style: `width:${(100 * p.trials_done) / Math.max(1, p.trials_total)}%` })),
-      el("div", { class: "small muted" }, `${p.trials_done} / ${p.trials_total} drives`)),
+      el("div", { class: "small muted" }, `${p.trials_done} / ${p.trials_total} drives` +
+        (p.trials_ended_early ? ` (${p.trials_ended_early} ended early)` : ""))),
     el("td", {}, el("a", { class: "button secondary", href: `/console/sessions/${p.session_id}` }, "Open session")),
   )));
 }

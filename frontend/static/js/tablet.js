@@ -104,13 +104,31 @@ function showPairing(message) {
   input.focus();
 }
 
+let breakTicker = null;
 function showWaiting(view) {
-  const headline = view && view.state === "break" ? "Time for a break" : "Please wait";
-  const text = view && view.state === "break"
+  const onBreak = view && view.state === "break";
+  const headline = onBreak ? "Time for a break" : "Please wait";
+  const text = onBreak
     ? "Relax for a few minutes. The next questions will appear here by themselves."
     : "The experimenter will guide you. The next questions will appear here by themselves.";
-  show(`wait|${view ? view.state : ""}`, center(headline, text, el("p", { class: "wait-dots muted", "aria-hidden": "true" }, "\u00a0")));
+  const countdown = onBreak && view.break_ends_at
+    ? el("p", { class: "break-countdown", id: "break-countdown", "aria-live": "polite" }) : null;
+  show(`wait|${view ? view.state : ""}|${onBreak ? view.break_ends_at : ""}`,
+    center(headline, text, countdown || el("p", { class: "wait-dots muted", "aria-hidden": "true" }, "\u00a0")));
   screen.dataset.screen = "wait";
+  clearInterval(breakTicker);
+  if (countdown) {
+    const ends = new Date(view.break_ends_at).getTime();
+    const tick = () => {
+      const left = Math.max(0, Math.round((ends - Date.now()) / 1000));
+      countdown.textContent = left > 0
+        ? `${Math.floor(left / 60)}:${String(left % 60).padStart(2, "0")} left`
+        : "The break is over. The experimenter will continue with you.";
+      if (!left) clearInterval(breakTicker);
+    };
+    tick();
+    breakTicker = setInterval(tick, 500);
+  }
 }
 
 function showDone(view) {
