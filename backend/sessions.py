@@ -6,12 +6,14 @@ participant's counterbalanced sequence (:func:`session_steps`):
     consent → demographics → for every trial: the trial, then its questionnaires
     → (after each block but the last) a break → … → done
 
-The only state kept is the index of the current step, plus ``state`` (active, done,
-stopped) and the stop reason, all in the database, so a restarted server resumes every
-session exactly where it was. A session stops early when an answer meets a protocol stop
-rule (nausea ≥ 4 in the paper: the remaining trials are cancelled at once and a critical
-alert is raised), when the participant withdraws, or when the experimenter aborts; the
-reason is kept. Everything here runs inside the caller's transaction: an error leaves
+The only state kept is the index of the current step, plus ``state`` (active,
+stop_pending, done, stopped) and the stop reason, all in the database, so a restarted server
+resumes every session exactly where it was. An answer that meets a protocol stop rule
+(nausea ≥ 4 in the paper) halts the session at once (``stop_pending``: nothing more can
+start, a critical alert is raised) and the experimenter confirms the stop on the console
+(the remaining trials are cancelled) or, with a reason, lets the session go on. A session
+also stops when the participant withdraws or the experimenter aborts; the reason is kept. An
+administrator can resume a stopped session with a reason (audited). Everything here runs inside the caller's transaction: an error leaves
 nothing half-stored.
 """
 
@@ -46,7 +48,10 @@ __all__ = [
     "PARTICIPANT_CODE_PATTERN",
     "STOP_REASONS",
     "Step",
+    "confirm_stop_rule",
     "create_participant",
+    "override_stop_rule",
+    "resume_session",
     "session_steps",
     "session_view",
     "stop_session",
@@ -60,6 +65,7 @@ PARTICIPANT_CODE_PATTERN = re.compile(r"^(?=.*[0-9])[A-Z0-9][A-Z0-9-]{1,15}$")
 (e.g. ``P01``, ``S2-017``), so that a name cannot be typed in as a code."""
 
 STOP_REASONS = ("nausea", "withdrew", "aborted")
+SESSION_STATES = ("active", "stop_pending", "done", "stopped")
 
 StepKind = Literal["consent", "demographics", "trial", "questionnaire", "break", "done"]
 
@@ -294,7 +300,8 @@ def stop_session(db: Session, ps: ParticipantSession, reason: str, detail: str, 
     """Stop a session for good: remaining trials are cancelled, the reason is kept."""
     if reason not in STOP_REASONS:
         raise ValueError(f"stop reason must be one of {STOP_REASONS}, got {reason!r}")
-    _require_active(ps)
+    if ps.state != "stop_pending":
+        _require_active(ps)
     now = utcnow()
     ps.state = "stopped"
     ps.stop_reason = reason
@@ -304,6 +311,56 @@ def stop_session(db: Session, ps: ParticipantSession, reason: str, detail: str, 
         if trial.status in ("planned", "running"):
             trial.status = "cancelled"
     audit(db, actor, "session.stop", f"session:{ps.id}", reason=reason, detail=detail)
+
+
+def _halt_for_stop_rule(db: Session, ps: ParticipantSession, reason: str, detail: str) -> None:
+    """A stop rule was met: nothing more starts until the experimenter confirms or overrides."""
+    ps.state = "stop_pending"
+    ps.stop_reason = reason
+    ps.stop_detail = detail
+    ps.updated_at = utcnow()
+    audit(db, "system", "session.stop_rule", f"session:{ps.id}", reason=reason, detail=detail)
+
+
+def confirm_stop_rule(db: Session, ps: ParticipantSession, actor: str) -> None:
+    """The experimenter confirms the stop a stop rule asked for."""
+    if ps.state != "stop_pending":
+        raise ConflictError(f"session {ps.id} has no stop waiting for confirmation")
+    stop_session(db, ps, ps.stop_reason, ps.stop_detail or "", actor)
+
+
+def override_stop_rule(db: Session, ps: ParticipantSession, reason: str, actor: str) -> None:
+    """Go on despite the stop rule (the experimenter's reason is kept in the audit log)."""
+    if ps.state != "stop_pending":
+        raise ConflictError(f"session {ps.id} has no stop waiting for confirmation")
+    if not reason.strip():
+        raise ValueError("say why the session goes on despite the stop rule")
+    rule = ps.stop_detail
+    ps.state, ps.stop_reason, ps.stop_detail = "active", None, None
+    _advance(ps)  # past the questionnaire whose answer met the rule (it is stored)
+    audit(db, actor, "session.stop_rule_override", f"session:{ps.id}", rule=rule, reason=reason)
+
+
+def resume_session(db: Session, ps: ParticipantSession, reason: str, actor: str) -> None:
+    """Resume a stopped session where it stopped (an administrator's call, with a reason):
+    the trials the stop cancelled are planned again."""
+    if ps.state != "stopped":
+        raise ConflictError(f"session {ps.id} is {ps.state}, not stopped")
+    if not reason.strip():
+        raise ValueError("say why the stopped session is resumed")
+    stopped = {"reason": ps.stop_reason, "detail": ps.stop_detail}
+    ps.state, ps.stop_reason, ps.stop_detail, ps.ended_at = "active", None, None, None
+    for trial in ps.trials:
+        if trial.status == "cancelled":
+            trial.status = "planned"
+    step = current_step(ps)
+    if step.kind == "questionnaire" and any(
+        r.questionnaire == step.questionnaire and r.trial_id == trial_at(ps, step.trial_index).id
+        for r in _responses(ps)
+    ):
+        _advance(ps)  # its answer (the one that met a stop rule) is stored already
+    ps.updated_at = utcnow()
+    audit(db, actor, "session.resume", f"session:{ps.id}", reason=reason, stopped=stopped)
 
 
 def submit_questionnaire(
@@ -367,14 +424,14 @@ def submit_questionnaire(
         value = validated.get(rule.item)
         if rule.questionnaire == name and value is not None and value >= rule.at_or_above:
             detail = f"{name} {rule.item} = {value} (stop at ≥ {rule.at_or_above:g})"
-            stop_session(db, ps, "nausea" if name == "nausea" else "aborted", detail, "system")
+            _halt_for_stop_rule(db, ps, "nausea" if name == "nausea" else "aborted", detail)
             db.add(
                 Alert(
                     session_id=ps.id,
                     level="critical",
                     kind="stop_rule",
                     message=f"Participant {ps.participant.code}: {detail}. "
-                    "The session is stopped; attend to the participant.",
+                    "Attend to the participant, then confirm the stop on the session page.",
                 )
             )
             return response, True
@@ -514,6 +571,8 @@ def tablet_view(ps: ParticipantSession) -> dict[str, Any]:
     if ps.state == "stopped":
         view["state"] = "stopped"
         return view
+    if ps.state == "stop_pending":
+        return view  # waiting: the experimenter decides
     if ps.state == "done" or step.kind == "done":
         view["state"] = "done"
         return view

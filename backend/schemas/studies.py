@@ -89,6 +89,11 @@ class StopCreate(Strict):
     detail: str = Field(default="", max_length=2000)
 
 
+class ReasonCreate(Strict):
+    reason: str = Field(min_length=1, max_length=2000)
+    """Why (kept in the audit log)."""
+
+
 class BreakEnd(Strict):
     early: bool = False
     """End the break before its duration is over (kept in the audit log)."""

@@ -318,15 +318,45 @@ def test_nausea_at_stop_level_stops_the_session_and_alerts(exp, anon, app) -> No
     r = tablet.post(
         "/api/tablet/responses", json=submission("nausea", {"level": 4}), headers=headers
     )
-    assert r.json()["state"] == "stopped"
+    # the rule halts the session at once; the experimenter confirms the stop
+    assert r.json()["state"] == "waiting"
     view = exp.ok("GET", f"/api/sessions/{sid}")
-    assert (view["state"], view["stop_reason"]) == ("stopped", "nausea")
-    assert [t["status"] for t in view["trials"]][1:] == ["cancelled"] * 8
+    assert (view["state"], view["stop_reason"]) == ("stop_pending", "nausea")
     alerts = [a for a in exp.ok("GET", "/api/alerts") if a["session_id"] == sid]
     assert alerts[-1]["level"] == "critical" and alerts[-1]["kind"] == "stop_rule"
+    assert "confirm the stop" in alerts[-1]["message"]
+    start = exp.post(f"/api/trials/{view['trials'][1]['id']}/start", json={})
+    assert start.status_code == 409  # nothing starts while the stop waits
+    view = exp.ok("POST", f"/api/sessions/{sid}/stop-rule/confirm")
+    assert (view["state"], view["stop_reason"]) == ("stopped", "nausea")
+    assert [t["status"] for t in view["trials"]][1:] == ["cancelled"] * 8
     assert tablet.get("/api/tablet/due", headers=headers).json()["state"] == "stopped"
     later = exp.post(f"/api/sessions/{sid}/consent")
     assert later.status_code == 409
+
+
+def test_a_stop_rule_can_be_overridden_with_a_reason(exp, anon, app) -> None:
+    sid = _at_tlx(exp, app)
+    exp.ok("POST", f"/api/sessions/{sid}/responses", submission("nasa_tlx", TLX))
+    exp.ok("POST", f"/api/sessions/{sid}/responses", submission("nausea", {"level": 4}))
+    blank = exp.post(f"/api/sessions/{sid}/stop-rule/override", json={"reason": "  "})
+    assert blank.status_code == 422
+    view = exp.ok(
+        "POST", f"/api/sessions/{sid}/stop-rule/override", {"reason": "typed 4 by mistake"}
+    )
+    assert view["state"] == "active"
+    assert view["current_step"].get("questionnaire") != "nausea"  # past the answered one
+
+
+def test_the_administrator_resumes_a_stopped_session_with_a_reason(exp, app) -> None:
+    sid = _at_tlx(exp, app)
+    exp.ok("POST", f"/api/sessions/{sid}/stop", {"reason": "withdrew", "detail": "felt unwell"})
+    assert exp.post(f"/api/sessions/{sid}/resume", json={}).status_code == 422
+    view = exp.ok("POST", f"/api/sessions/{sid}/resume", {"reason": "felt better after tea"})
+    assert view["state"] == "active" and view["current_step"]["kind"] == "questionnaire"
+    assert all(t["status"] != "cancelled" for t in view["trials"])
+    again = exp.post(f"/api/sessions/{sid}/resume", json={"reason": "twice"})
+    assert again.status_code == 409
 
 
 # ---------------------------------------------------------------------------------------

@@ -302,8 +302,9 @@ def test_one_participant_through_the_paper_protocol_on_a_real_rig(tmp_path: Path
         first_trial = api.ok("GET", f"/api/sessions/{sid4}")["trials"][0]
         drive(api, sid4, first_trial["id"], DURATION)
         tablet4.answer("nasa_tlx", tlx_for(0))
-        assert tablet4.answer("nausea", {"level": 4})["state"] == "stopped"
-        stopped = api.ok("GET", f"/api/sessions/{sid4}")
+        assert tablet4.answer("nausea", {"level": 4})["state"] == "waiting"
+        assert api.ok("GET", f"/api/sessions/{sid4}")["state"] == "stop_pending"
+        stopped = api.ok("POST", f"/api/sessions/{sid4}/stop-rule/confirm")
         assert (stopped["state"], stopped["stop_reason"]) == ("stopped", "nausea")
         assert [t["status"] for t in stopped["trials"]] == ["completed"] + ["cancelled"] * 8
         alert = [a for a in api.ok("GET", "/api/alerts") if a["session_id"] == sid4][-1]

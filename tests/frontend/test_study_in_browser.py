@@ -334,16 +334,23 @@ def test_one_participant_through_the_lab(lab, browser, screenshots):
     assert vdl[0]["answers"] == {f"item_{i + 1}": i % 5 + 1 for i in range(8)} | {"item_9": 1}
     shot(console, screenshots, "03b_session_after_drives")
 
-    # -- drive 5: a nausea answer of 4 stops the session and raises an alert on the console
+    # -- drive 5: a nausea answer of 4 halts the session and raises an alert on the console;
+    # the experimenter confirms the stop
     with experimenter(lab, console) as client:
         quick_drive(client, session_id, view["trials"][4], answer=("nasa_tlx",))
     expect(tablet.locator("#screen")).to_have_attribute("data-screen", "nausea", timeout=15000)
     tablet.locator('.choice[data-value="4"]').click()
     tablet.click("#submit")
-    expect(tablet.locator("#screen")).to_have_attribute("data-screen", "end")
+    expect(tablet.locator("#screen")).to_have_attribute("data-screen", "wait")
     alert = console.locator('#alerts .alert.critical[data-kind="stop_rule"]')
     expect(alert).to_contain_text("nausea", timeout=10000)
+    expect(console.locator("#stop-rule-card")).to_be_visible(timeout=10000)
+    expect(console.locator("#stop-rule-detail")).to_contain_text("nausea level = 4")
+    expect(console.locator("#btn-start")).to_be_disabled()
+    console.click("#btn-confirm-stop")
     expect(console.locator("#session-state")).to_contain_text("stopped", timeout=10000)
+    expect(tablet.locator("#screen")).to_have_attribute("data-screen", "end", timeout=10000)
+    expect(console.locator("#resume-card")).to_be_visible()
     shot(console, screenshots, "07_session_nausea_stop")
     shot(tablet, screenshots, "16_tablet_end")
 

@@ -13,11 +13,11 @@ from backend import auth, sessions
 from backend.api.deps import ExperimenterDep, LabDep, SessionDep, SettingsDep
 from backend.audit import audit
 from backend.db import utcnow
-from backend.errors import ConflictError
+from backend.errors import ConflictError, ForbiddenError
 from backend.models import ParticipantSession, QuestionnaireResponse, TabletPairing
 from backend.schemas.auth import TabletCodePublic
 from backend.schemas.responses import ResponseCreate, ResponsePublic
-from backend.schemas.studies import BreakEnd, DemographicsCreate, StopCreate
+from backend.schemas.studies import BreakEnd, DemographicsCreate, ReasonCreate, StopCreate
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
@@ -84,6 +84,48 @@ def stop(
     sessions.stop_session(db, ps, body.reason, body.detail, who.actor)
     db.commit()
     lab.abort_for_session(ps.id, who.actor)
+    return sessions.session_view(ps)
+
+
+@router.post("/{session_id}/stop-rule/confirm")
+def confirm_stop_rule(
+    session_id: int, who: ExperimenterDep, db: SessionDep, lab: LabDep
+) -> dict[str, Any]:
+    """Confirm the stop a stop rule asked for: the session ends, its remaining drives are
+    cancelled."""
+    ps = sessions.get_session(db, session_id)
+    sessions.confirm_stop_rule(db, ps, who.actor)
+    db.commit()
+    lab.abort_for_session(ps.id, who.actor)
+    return sessions.session_view(ps)
+
+
+@router.post("/{session_id}/stop-rule/override")
+def override_stop_rule(
+    session_id: int, body: ReasonCreate, who: ExperimenterDep, db: SessionDep
+) -> dict[str, Any]:
+    """Go on despite the stop rule, saying why (audited)."""
+    ps = sessions.get_session(db, session_id)
+    sessions.override_stop_rule(db, ps, body.reason, who.actor)
+    db.commit()
+    return sessions.session_view(ps)
+
+
+ADMINISTRATOR = "admin"
+"""The account that may resume a stopped session: the first one, made on first start."""
+
+
+@router.post("/{session_id}/resume")
+def resume(
+    session_id: int, body: ReasonCreate, who: ExperimenterDep, db: SessionDep
+) -> dict[str, Any]:
+    """Resume a stopped session where it stopped (administrator only; the reason is
+    audited)."""
+    if who.username != ADMINISTRATOR:
+        raise ForbiddenError("only the administrator (admin) may resume a stopped session")
+    ps = sessions.get_session(db, session_id)
+    sessions.resume_session(db, ps, body.reason, who.actor)
+    db.commit()
     return sessions.session_view(ps)
 
 

@@ -73,7 +73,8 @@ function renderSession() {
   $("back-to-study").href = `/console/studies/${view.study_id}`;
 
   const [nowWhat, nowDetail] = view.state === "active" ? stepText(view.current_step)
-    : [view.state === "done" ? "Session complete" : "Session stopped", view.stop_detail || ""];
+    : view.state === "stop_pending" ? ["Stop rule met: confirm below", view.stop_detail || ""]
+      : [view.state === "done" ? "Session complete" : "Session stopped", view.stop_detail || ""];
   const [nextWhat, nextDetail] = stepText(view.next_step);
   $("now-what").textContent = nowWhat;
   $("now-detail").textContent = nowDetail;
@@ -81,6 +82,9 @@ function renderSession() {
   $("next-detail").textContent = view.state === "active" ? nextDetail : "";
 
   for (const id of ["pair-card", "stop-card"]) $(id).hidden = view.state !== "active";
+  $("stop-rule-card").hidden = view.state !== "stop_pending";
+  if (view.state === "stop_pending") $("stop-rule-detail").textContent = `${view.participant_code}: ${view.stop_detail}.`;
+  $("resume-card").hidden = view.state !== "stopped";
   renderStepActions();
   renderBreak();
   renderTrials();
@@ -264,6 +268,17 @@ $("btn-reset").addEventListener("click", () => act("/api/rig/reset"));
 $("btn-end-break").addEventListener("click", () => act(`/api/sessions/${sessionId}/break/end`, { early: false }));
 $("btn-end-break-early").addEventListener("click", () => {
   if (confirm("End the break before its time is up?")) act(`/api/sessions/${sessionId}/break/end`, { early: true });
+});
+$("btn-confirm-stop").addEventListener("click", () => act(`/api/sessions/${sessionId}/stop-rule/confirm`));
+$("btn-override-stop").addEventListener("click", () => {
+  const reason = $("override-reason").value.trim();
+  if (!reason) { $("control-error").textContent = "Say why the session goes on despite the stop rule."; return; }
+  act(`/api/sessions/${sessionId}/stop-rule/override`, { reason });
+});
+$("btn-resume").addEventListener("click", () => {
+  const reason = $("resume-reason").value.trim();
+  if (!reason) { $("control-error").textContent = "Say why the session is resumed."; return; }
+  act(`/api/sessions/${sessionId}/resume`, { reason });
 });
 $("btn-stop-session").addEventListener("click", () => {
   if (!confirm("Stop this session for good? Remaining drives are cancelled.")) return;
