@@ -107,7 +107,7 @@ class ParticipantSession(Base):
     step: Mapped[int] = mapped_column(Integer, default=0)
     """Index into ``backend.sessions.session_steps(...)``."""
     state: Mapped[str] = mapped_column(String(16), default="active")
-    """active, done or stopped."""
+    """active, stop_pending (a stop rule waits for the experimenter), done or stopped."""
     stop_reason: Mapped[str | None] = mapped_column(String(32), default=None)
     """nausea, withdrew, aborted."""
     stop_detail: Mapped[str | None] = mapped_column(Text, default=None)

@@ -13,8 +13,8 @@ resumes every session exactly where it was. An answer that meets a protocol stop
 start, a critical alert is raised) and the experimenter confirms the stop on the console
 (the remaining trials are cancelled) or, with a reason, lets the session go on. A session
 also stops when the participant withdraws or the experimenter aborts; the reason is kept. An
-administrator can resume a stopped session with a reason (audited). Everything here runs inside the caller's transaction: an error leaves
-nothing half-stored.
+administrator can resume a stopped session with a reason (audited). Everything here runs
+inside the caller's transaction: an error leaves nothing half-stored.
 """
 
 from __future__ import annotations
