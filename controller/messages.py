@@ -16,6 +16,7 @@ from __future__ import annotations
 import enum
 import json
 import math
+import re
 import struct
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -26,6 +27,16 @@ CONDITIONS = ("MAN", "REF", "TLC")
 TRIAL_KINDS = ("training", "test")
 TRIAL_ACTIONS = ("start", "stop", "abort", "estop", "reset")
 TRIAL_STATES = ("idle", "running", "finished", "stopped", "aborted", "error")
+
+ROAD_NAME = re.compile(r"[a-z0-9_-]{1,64}")
+"""A road is named (a file stem of the roads directory, `controller.road.load_road`), never
+given as a path."""
+
+
+def is_road_name(name: object) -> bool:
+    """Whether ``name`` is a road name: ``^[a-z0-9_-]+$``, at most 64 characters."""
+    return isinstance(name, str) and ROAD_NAME.fullmatch(name) is not None
+
 
 _HEADER = struct.Struct("<BB")
 """Binary header: message type id, schema version."""
@@ -515,7 +526,7 @@ class TrialCommand:
     kind: str | None = None
     """"training" or "test"."""
     road: str = "oudshoorn2018"
-    """Road name or path for `controller.road.load_road`."""
+    """Road name for `controller.road.load_road` (`is_road_name`; never a path)."""
     seed: int = 0
     """Seed of the simulated driver's noise [-]."""
     duration: float | None = None
@@ -540,8 +551,8 @@ class TrialCommand:
         object.__setattr__(
             self, "duration", _optional_float(self.duration, "duration", positive=True)
         )
-        if not isinstance(self.road, str) or not self.road:
-            raise ValueError(f"road must be a non-empty string, got {self.road!r}")
+        if not is_road_name(self.road):  # never echoed: it may be a probe for a file
+            raise ValueError("road must be a road name (a-z, 0-9, '_', '-'), not a path")
         object.__setattr__(self, "seed", _check_uint(self.seed, "seed", 63))
         if self.action == "start":
             missing = [n for n in ("condition", "lane_width", "kind") if getattr(self, n) is None]

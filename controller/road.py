@@ -31,6 +31,7 @@ from numba import njit
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from controller.kernels import scalar_or_array
+from controller.messages import is_road_name
 
 SECTIONS = ("straight", "curve", "winding")
 """Kinds of road section (science.md names): index 0, 1, 2 in :attr:`Road.section_codes`."""
@@ -337,22 +338,35 @@ class Road:
         }
 
 
-def load_road(name_or_path: str | Path = "oudshoorn2018") -> Road:
-    """Load and validate a road by name (``data/roads/<name>.yaml``) or by file path."""
+def road_names(directory: str | Path | None = None) -> list[str]:
+    """The roads of ``directory`` (default: the shipped roads), sorted."""
+    folder = Path(directory) if directory is not None else ROAD_DIR
+    return sorted(p.stem for p in folder.glob("*.yaml") if is_road_name(p.stem))
+
+
+def load_road(name: str = "oudshoorn2018", directory: str | Path | None = None) -> Road:
+    """Load and validate the road ``<directory>/<name>.yaml`` (default: ``data/roads/``).
+
+    ``name`` must be a road name (:func:`is_road_name`), never a path. Errors name neither
+    the offending input nor the file's content (they end up in trial statuses and logs).
+    """
     import yaml
 
-    text = str(name_or_path)
-    path = Path(text)
-    if path.suffix not in {".yaml", ".yml"}:
-        if not text.replace("_", "").replace("-", "").isalnum():
-            raise ValueError(f"road name {text!r} is neither a shipped name nor a YAML path")
-        path = ROAD_DIR / f"{text}.yaml"
+    if not is_road_name(name):
+        raise ValueError("a road is named by letters a-z, digits, '_' and '-' (not a path)")
+    folder = Path(directory) if directory is not None else ROAD_DIR
+    path = folder / f"{name}.yaml"
     if not path.is_file():
-        shipped = sorted(p.stem for p in ROAD_DIR.glob("*.yaml"))
-        raise ValueError(f"no road {text!r}: {path} does not exist (shipped: {shipped})")
+        raise ValueError(f"no such road; the roads here are {road_names(folder)}")
     try:
         raw = yaml.safe_load(path.read_text(encoding="utf-8"))
         spec = RoadSpec.model_validate(raw)
-    except (yaml.YAMLError, ValidationError) as exc:
-        raise ValueError(f"road file {path} is invalid: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ValueError(f"road file {name}.yaml is invalid YAML") from exc
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(part) for part in error['loc'])}: {error['msg']}"
+            for error in exc.errors(include_input=False, include_url=False)
+        )
+        raise ValueError(f"road file {name}.yaml is invalid: {problems}") from exc
     return Road.from_spec(spec)

@@ -32,6 +32,7 @@ import queue
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from controller.health import RateLimitedLog, install_stop_signals
@@ -94,6 +95,8 @@ class SimOptions:
     """Busy-wait margin before each deadline [s] (sleep covers the rest)."""
     resync_after: float = 0.050
     """When this far behind schedule, restart the schedule instead of catching up [s]."""
+    roads_dir: Path | None = None
+    """Where roads are looked up by name; None = the shipped `data/roads/`."""
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     """Torque saturation and rate limit applied to every guidance torque (the controller's
     limits: the sim enforces them again, in trial time)."""
@@ -214,7 +217,7 @@ class SimCore:
         from controller.road import load_road
 
         if name not in self._roads:
-            self._roads[name] = load_road(name)
+            self._roads[name] = load_road(name, self.options.roads_dir)
         return self._roads[name]
 
     def _set_status(self, state: str, message: str = "") -> TrialStatus:

@@ -131,11 +131,20 @@ class TrialSettings(_Frozen):
     """What the rig is told for every trial."""
 
     road: str = "oudshoorn2018"
-    """Road definition name (data/roads/<road>.yaml)."""
+    """Road definition name (data/roads/<road>.yaml): ``^[a-z0-9_-]+$``, never a path."""
     duration: float | None = Field(default=None, gt=0.0)
     """Trial length [s]; None = drive the whole road."""
     speed: float = Field(default=130.0 / 3.6, gt=0.0)
     """Target speed [m/s]."""
+
+    @field_validator("road")
+    @classmethod
+    def _road_is_a_name(cls, road: str) -> str:
+        from controller.messages import is_road_name
+
+        if not is_road_name(road):
+            raise ValueError("a road is named by a-z, 0-9, '_' and '-' (not a path)")
+        return road
 
 
 class SequenceSpec(_Frozen):

@@ -132,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
         torque_staleness=args.torque_staleness,
         driver=args.driver,
         limits=torque_limits(args),
+        roads_dir=settings.roads_dir,
     )
     set_realtime_priority(args.realtime_priority, logging.getLogger("steerlab.sim"))
     config = make_config(settings.zenoh, node="sim")

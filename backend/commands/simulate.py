@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--seed", type=int, default=2018, help="seed of drivers and noise")
     parser.add_argument("--protocol", default="oudshoorn2018", help="protocol name or YAML path")
-    parser.add_argument("--road", default=None, help="road name or YAML (default: protocol's)")
+    parser.add_argument("--road", default=None, help="road name (default: protocol's)")
     parser.add_argument("--dt", type=float, default=0.001, help="integration step [s]")
     parser.add_argument(
         "--jobs", type=int, default=None, help="worker processes (default: up to 2)"

@@ -89,6 +89,9 @@ class Settings(BaseSettings):
     port: int = 8000
     rig: str = "rig1"
     """Rig name: zenoh keys live under `steerlab/{rig}/`."""
+    roads_dir: Path | None = None
+    """Where the sim node looks up roads by name (`<name>.yaml`); None = the shipped
+    `data/roads/`. Protocols and trial commands only ever name a road, never a path."""
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
     server: ServerSettings = Field(default_factory=ServerSettings)
     viewer: ViewerSettings = Field(default_factory=ViewerSettings)

@@ -173,7 +173,7 @@ start = st.builds(
     condition=st.sampled_from(CONDITIONS),
     lane_width=st.floats(0.5, 10.0),
     kind=st.sampled_from(["training", "test"]),
-    road=st.text(min_size=1, max_size=20),
+    road=st.from_regex(r"[a-z0-9_-]{1,20}", fullmatch=True),
     seed=st.integers(0, 2**63 - 1),
     duration=st.none() | st.floats(0.1, 1000.0),
 )
@@ -241,3 +241,10 @@ def test_trial_status_unguided_time_is_optional_and_checked():
     negative = b'{"type":"TrialStatus","v":1,"trial_id":"T1","state":"running","unguided_time":-1}'
     with pytest.raises(MessageError, match="unguided_time"):
         TrialStatus.from_bytes(negative)
+
+
+@pytest.mark.parametrize("road", ["/etc/passwd.yaml", "../x", "a.yaml", "", "A", "x" * 65])
+def test_trial_command_names_a_road_never_a_path_and_never_echoes_it(road):
+    with pytest.raises(ValueError, match="road name") as error:
+        TrialCommand("start", condition="MAN", lane_width=3.0, kind="test", road=road)
+    assert not road or road not in str(error.value)

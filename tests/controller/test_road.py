@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import cumulative_trapezoid
 
-from controller.road import Road, RoadSpec, load_road
+from controller.road import ROAD_DIR, Road, RoadSpec, load_road, road_names
 
 
 @pytest.fixture(scope="module")
@@ -144,15 +144,30 @@ def test_straight_with_radius_rejected():
 
 
 def test_unknown_road_rejected():
-    with pytest.raises(ValueError, match="no road"):
+    with pytest.raises(ValueError, match="no such road") as error:
         load_road("no_such_road")
+    assert "no_such_road" not in str(error.value)
 
 
-def test_invalid_road_file_rejected(tmp_path):
-    path = tmp_path / "bad.yaml"
-    path.write_text("name: bad\nsegments:\n  - {type: straight, length: -3}\n")
-    with pytest.raises(ValueError, match="invalid"):
-        load_road(path)
+@pytest.mark.parametrize(
+    "name", ["../../etc/secret", "/etc/secret.yaml", "secret.yaml", "Road", "a b", "", "x" * 65]
+)
+def test_a_road_is_named_never_a_path_and_the_error_does_not_echo_it(name):
+    with pytest.raises(ValueError, match="named by") as error:
+        load_road(name)
+    assert name not in str(error.value) or not name
+
+
+def test_roads_from_a_configured_directory_and_invalid_files_without_their_content(tmp_path):
+    (tmp_path / "lab_loop.yaml").write_text((ROAD_DIR / "test_short.yaml").read_text())
+    assert load_road("lab_loop", tmp_path).length == load_road("test_short").length
+    (tmp_path / "bad.yaml").write_text(
+        "name: bad\nsegments:\n  - {type: straight, length: -3, password: hunter2}\n"
+    )
+    with pytest.raises(ValueError, match="invalid") as error:
+        load_road("bad", tmp_path)
+    assert "hunter2" not in str(error.value) and "-3" not in str(error.value)
+    assert road_names(tmp_path) == ["bad", "lab_loop"]
 
 
 def test_centreline_step_must_be_positive(road):

@@ -165,6 +165,16 @@ def test_bad_start_reports_error():
     )
     [status] = core.handle_command(bad_road, 0.0)
     assert status.state == "error" and status.trial_id == "T9" and not core.running
+    assert "no such road" in status.message and "no_such_road" not in status.message
+
+
+def test_a_road_given_as_a_path_never_reaches_the_sim(tmp_path, caplog):
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("name: x\nsegments: [{type: straight, length: 1, api_key: s3cr3t}]\n")
+    payload = start_command().to_bytes().replace(b'"oudshoorn2018"', f'"{secret}"'.encode())
+    core = SimCore(SimOptions())
+    assert core.parse_command(payload) is None and core.malformed == 1
+    assert "s3cr3t" not in caplog.text and str(secret) not in caplog.text
 
 
 def test_hardware_wheel_angle_steers():

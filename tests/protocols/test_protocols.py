@@ -198,3 +198,13 @@ def test_load_protocol_errors(tmp_path) -> None:
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(ValueError, match="width_order_position"):
         load_protocol(path)
+
+
+@pytest.mark.parametrize("road", ["../../etc/secret", "/etc/secret.yaml", "Oudshoorn", ""])
+def test_a_protocol_names_a_road_never_a_path(tmp_path, road) -> None:
+    raw = yaml.safe_load(_paper_path().read_text())
+    raw.setdefault("trial", {})["road"] = road
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ValueError, match="road"):
+        load_protocol(path)
