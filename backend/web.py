@@ -544,6 +544,48 @@ def statistics_measures(
     )
 
 
+@router.get("/console/studies/{study_id}/statistics/wide.{fmt}")
+def statistics_wide(
+    study_id: int, fmt: str, request: Request, login: LoginDep, db: DbDep, query: StatsQueryDep
+) -> Response:
+    """The wide table (one row per participant) for JASP, jamovi, SPSS and R: ``wide.csv``,
+    ``wide.sav`` (SPSS, with labels) or its ``codebook`` as ``wide.codebook.csv``."""
+    import tempfile
+    from pathlib import Path
+
+    import pandas as pd
+
+    from backend.analysis import interchange
+    from backend.analysis.questionnaires import score_questionnaires
+    from backend.api.routes.exports import answer_rows
+
+    if fmt not in ("csv", "sav", "codebook.csv"):
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "the wide table comes as csv or sav")
+    study, trials = _study_trials(request, db, study_id)
+    if trials.empty:
+        raise HTTPException(status.HTTP_409_CONFLICT, "no recorded drives yet")
+    try:
+        measures = _measures(request, trials, query)
+        answers = answer_rows(db, study)
+        scored = score_questionnaires(pd.DataFrame(answers)) if answers else None
+        wide, columns = interchange.wide_table(measures, scored)
+    except ValueError as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from error
+    book = interchange.codebook({"wide.csv": wide}, columns)
+    name = f"study{study_id}_wide_{query.section}.{fmt}"
+    if fmt == "csv":
+        body, media = wide.to_csv(index=False).encode(), "text/csv"
+    elif fmt == "codebook.csv":
+        body, media = book.to_csv(index=False).encode(), "text/csv"
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = interchange.write_sav(wide, Path(tmp) / "wide.sav", book, columns)
+            body, media = path.read_bytes(), "application/x-spss-sav"
+    return Response(
+        body, media_type=media, headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
+
+
 @router.get("/console/studies/{study_id}/statistics/{name}.svg")
 def statistics_figure(
     study_id: int, name: str, request: Request, login: LoginDep, db: DbDep, query: StatsQueryDep

@@ -9,6 +9,12 @@ database. `export_bundle` writes:
     trials.csv                      one row per trial; `file` points into telemetry/
     measures.csv                    the measures table (input of `steerlab analyze`)
     questionnaires_raw.csv          one row per item answer (if any)
+    wide.csv                        one row per participant, one column per measure x
+                                    condition x road width (JASP, jamovi, SPSS, R)
+    spss/wide.sav, spss/measures_long.sav   SPSS files with variable and value labels
+    codebook.csv, datapackage.json  every column: label, unit, type, allowed values, how
+                                    computed (datapackage.json: Frictionless Table Schema)
+    dataset_description.json, data/ Psych-DS description and data files
     questionnaires_scored.csv       scores per trial (server's scoring functions)
     questionnaire_summary.csv       NASA-TLX / Van der Laan / nausea per condition
     cronbach_alpha.csv              α of the Van der Laan subscales
@@ -36,6 +42,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from backend.analysis.interchange import long_tables, write_interchange
 from backend.analysis.measures import (
     DEFAULT_REVERSAL_CUTOFF,
     DEFAULT_REVERSAL_GAP_DEG,
@@ -268,6 +275,7 @@ def build_bundle_folder(
         measures = measures.assign(file=measures["file"].astype(str).map(renamed))
     measures.to_csv(out / "measures.csv", index=False)
 
+    scored = None
     if study.questionnaires is not None and len(study.questionnaires):
         study.questionnaires.to_csv(out / "questionnaires_raw.csv", index=False)
         scored = q.score_questionnaires(study.questionnaires)
@@ -275,6 +283,17 @@ def build_bundle_folder(
         q.questionnaire_summary(scored).to_csv(out / "questionnaire_summary.csv", index=False)
         q.van_der_laan_alpha(scored).to_csv(out / "cronbach_alpha.csv", index=False)
         q.nausea_per_trial(scored).to_csv(out / "nausea.csv", index=False)
+
+    # Wide table, SPSS files, codebook and data package for the statistics packages.
+    write_interchange(
+        out,
+        study.name,
+        measures=measures,
+        tables=long_tables(out),
+        scored=scored,
+        participants=participants,
+        version=software_version(),
+    )
 
     # Statistics exactly as `steerlab analyze` makes them from the bundled measures.csv.
     statistics_error = None

@@ -17,6 +17,7 @@ import zipfile
 from collections.abc import Iterator
 
 import httpx
+import pyreadstat
 import pytest
 
 pytestmark = pytest.mark.browser
@@ -371,6 +372,10 @@ def test_one_participant_through_the_lab(lab, browser, screenshots):
     with console.expect_download() as info:
         console.click("text=Trials (CSV)")
     assert "P01" in info.value.path().read_text()
+    with console.expect_download() as info:
+        console.click("text=Wide table for SPSS (.sav)")
+    _, sav_meta = pyreadstat.read_sav(str(info.value.path()))
+    assert sav_meta.column_names_to_labels["participant"] == "Participant code (pseudonymous)"
     acknowledge = console.locator('#alerts .alert[data-kind="stop_rule"] button')
     acknowledge.click()
     expect(acknowledge).to_have_count(0)

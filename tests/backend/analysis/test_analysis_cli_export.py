@@ -172,6 +172,12 @@ def test_bundle_contents(bundle):
         "figures/figure3.svg",
         "figures/figure4.pdf",
         "figures/figure5.png",
+        "wide.csv",
+        "codebook.csv",
+        "datapackage.json",
+        "dataset_description.json",
+        "spss/wide.sav",
+        "spss/measures_long.sav",
     ):
         assert (bundle / name).is_file(), name
     assert len(list((bundle / "telemetry").glob("*.parquet"))) == 36
