@@ -295,10 +295,12 @@ def wide_table(
             on="participant",
             how="left",
         )
-    indexed = cells.set_index(["source", "base", "condition", "lane_width", "section"])
+    groups = dict(
+        list(cells.groupby(["source", "base", "condition", "lane_width", "section"], sort=False))
+    )
     design = {}
     for column in columns:
-        values = indexed.loc[
+        values = groups[
             (column.source, column.base, column.condition, column.lane_width, column.section)
         ]
         design[column.name] = wide["participant"].map(
