@@ -58,6 +58,7 @@ def make_telemetry(
             "steering_wheel_rate": np.gradient(steer, t),
             "driver_torque": 0.0,
             "guidance_torque": torque,
+            "safety_flags": 0,
             "tlc": np.inf,
             "segment": 0,
             "section": section,
