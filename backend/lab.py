@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import secrets
 import threading
 import time
 import uuid
@@ -228,6 +229,13 @@ class Lab:
                 )
                 seed = (participant.id * 1000 + trial.index * 10 + attempt) % (2**31)
                 rig_trial_id = f"{participant.code}-{trial.index + 1:02d}-{uuid.uuid4().hex[:8]}"
+                drive = protocol.drive(
+                    trial.condition,
+                    trial.kind,
+                    trial.lane_width,
+                    seed=seed,
+                    run_token=secrets.token_hex(16),
+                )
                 relative = (
                     f"telemetry/study{participant.study_id}/{participant.code}/"
                     f"trial{trial.index + 1:02d}_run{attempt}_{rig_trial_id}"
@@ -240,16 +248,17 @@ class Lab:
                     duration=duration,
                     status="starting",
                     started_by=actor,
+                    drive=drive.to_dict(),
                 )
                 db.add(run)
                 trial.status = "running"
                 db.flush()
-                guidance = protocol.condition(trial.condition).guidance
                 meta = {
                     "participant": participant.code,
                     "condition": trial.condition,
-                    "lane_width": trial.lane_width,
-                    "kind": trial.kind,
+                    "law": drive.law,
+                    "lane_width": drive.lane_width,
+                    "kind": drive.kind,
                     "protocol": protocol.name,
                     "study": participant.study.name,
                     "sequence_index": participant.sequence_index,
@@ -259,10 +268,9 @@ class Lab:
                     "rig_trial_id": rig_trial_id,
                     "seed": seed,
                     "duration": duration,
-                    "road": protocol.trial.road,
+                    "road": drive.road,
                     "vehicle_width": DEFAULT_VEHICLE_WIDTH,
-                    "guidance": guidance,
-                    "guidance_parameters": protocol.condition(trial.condition).parameters,
+                    "drive": drive.to_dict(),
                     "software_version": software_version(),
                     "environment": environment(),
                 }
@@ -271,11 +279,7 @@ class Lab:
                     action="start",
                     trial_id=rig_trial_id,
                     participant=participant.code,
-                    condition=guidance.upper(),  # the law the rig applies (MAN/REF/TLC)
-                    lane_width=trial.lane_width,
-                    kind=trial.kind,
-                    road=protocol.trial.road,
-                    seed=seed,
+                    drive=drive,
                     duration=duration,
                 )
                 audit(
@@ -290,7 +294,7 @@ class Lab:
                 run_id = run.id
                 session_id = ps.id
             self._active = _ActiveRun(
-                run_id, rig_trial_id, session_id, time.monotonic(), guided=guidance != "man"
+                run_id, rig_trial_id, session_id, time.monotonic(), guided=drive.guided
             )
             self.guidance_watch.clear()
         self.rig_link.send(command)

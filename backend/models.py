@@ -168,6 +168,8 @@ class TrialRun(Base):
     started_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     ended_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), default=None)
     started_by: Mapped[str] = mapped_column(String(64))
+    drive: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    """The ``controller.drive.DriveSpec`` sent to the rig (``to_dict``); None before 0002."""
 
     trial: Mapped[Trial] = relationship(back_populates="runs")
 

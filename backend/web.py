@@ -28,7 +28,7 @@ from fastapi.responses import FileResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 from sqlalchemy.orm import Session
 
-from backend import auth
+from backend import auth, sessions
 from backend.api.deps import get_db
 from backend.models import LoginSession
 from frontend import STATIC_DIR, TEMPLATES_DIR
@@ -349,9 +349,10 @@ def _paper_rows(query: StatsQuery) -> bool:
 
 def _tables(measures, query: StatsQuery) -> dict[str, Any]:
     """Table 1 by the paper's method and by the within-subject one, or why not."""
+    from backend.analysis.stats import condition_levels
     from backend.analysis.tables import table1
 
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = {"conditions": condition_levels(measures)}
     if query.paper and not _paper_rows(query):
         out["paper_note"] = "the paper reports the normal 3 m road, all sections, only"
     try:
@@ -380,74 +381,64 @@ def _tables(measures, query: StatsQuery) -> dict[str, Any]:
 
 
 def _questionnaire_summary(db: Session, study, lane_width: float) -> dict[str, Any]:
-    """Scores per condition (mean, SD, n) over the test drives of ``lane_width`` [m], like
-    Table 1 and the export; and the nausea level of every drive (the safety record)."""
-    from sqlalchemy import select
+    """Scores per condition (mean, SD, n; ``backend.analysis``'s summary) over the test
+    drives of ``lane_width`` [m], like Table 1 and the export; and the nausea level of every
+    drive (the safety record)."""
+    import numpy as np
+    import pandas as pd
 
-    from backend.models import QuestionnaireResponse
+    from backend.analysis.questionnaires import questionnaire_summary, score_questionnaires
+    from backend.api.routes.exports import answer_rows
 
-    by_condition: dict[tuple[str, str], list[float]] = {}
-    nausea = []
-    for participant in sorted(study.participants, key=lambda p: p.id):
-        ps = participant.session
-        trials = {t.id: t for t in ps.trials}
-        responses = db.scalars(
-            select(QuestionnaireResponse)
-            .where(QuestionnaireResponse.session_id == ps.id)
-            .order_by(QuestionnaireResponse.id)
-        )
-        for response in responses:
-            trial = trials[response.trial_id]
-            analysed = trial.kind == "test" and math.isclose(trial.lane_width, lane_width)
-            for score in _SHOWN_SCORES.get(response.questionnaire, ()) if analysed else ():
-                if score in response.scores:
-                    by_condition.setdefault((trial.condition, score), []).append(
-                        float(response.scores[score])
-                    )
-            if response.questionnaire == "nausea":
-                nausea.append(
-                    {
-                        "participant": participant.code,
-                        "drive": trial.index + 1,
-                        "condition": trial.condition,
-                        "lane_width": trial.lane_width,
-                        "kind": trial.kind,
-                        "level": response.scores.get("level"),
-                    }
-                )
+    conditions = list(sessions.study_protocol(study).laws)
+    raw = pd.DataFrame(answer_rows(db, study))
+    if raw.empty:
+        return {"conditions": conditions, "scores": [], "nausea": []}
+    scored = score_questionnaires(raw)
+    analysed = (scored["kind"] == "test") & np.isclose(
+        scored["lane_width"].astype(float), lane_width
+    )
+    summary = questionnaire_summary(scored[analysed], by=())
     rows = []
-    for score, label in _SCORE_LABELS.items():
-        row = {"score": score, "label": label}
-        for condition in ("MAN", "REF", "TLC"):
-            values = by_condition.get((condition, score), [])
-            row[condition] = _mean_sd_text(values)
-        if any(row[c] != "–" for c in ("MAN", "REF", "TLC")):
-            rows.append(row)
-    return {"scores": rows, "nausea": nausea}
+    for (questionnaire, scale), label in _SCORE_LABELS.items():
+        part = summary[(summary["questionnaire"] == questionnaire) & (summary["scale"] == scale)]
+        if part.empty:
+            continue
+        row = {"score": scale, "label": label}
+        for condition in conditions:
+            found = part[part["condition"] == condition]
+            row[condition] = _mean_sd_text(found.iloc[0]) if len(found) else "–"
+        rows.append(row)
+    levels = scored[(scored["questionnaire"] == "nausea") & (scored["scale"] == "level")]
+    nausea = [
+        {
+            "participant": r.participant,
+            "drive": int(r.trial) + 1,
+            "condition": r.condition,
+            "lane_width": r.lane_width,
+            "kind": r.kind,
+            "level": r.score,
+        }
+        for r in levels.sort_values(["participant", "trial"]).itertuples()
+    ]
+    return {"conditions": conditions, "scores": rows, "nausea": nausea}
 
 
-_SHOWN_SCORES = {
-    "nasa_tlx": ("raw_tlx", "weighted_tlx"),
-    "van_der_laan": ("usefulness", "satisfying"),
-    "nausea": ("level",),
-}
 _SCORE_LABELS = {
-    "raw_tlx": "NASA-TLX raw (0–100)",
-    "weighted_tlx": "NASA-TLX weighted (0–100)",
-    "usefulness": "Van der Laan usefulness (−2..+2)",
-    "satisfying": "Van der Laan satisfying (−2..+2)",
-    "level": "Nausea level (1–6)",
+    ("nasa_tlx", "raw_tlx"): "NASA-TLX raw (0–100)",
+    ("nasa_tlx", "weighted_tlx"): "NASA-TLX weighted (0–100)",
+    ("van_der_laan", "usefulness"): "Van der Laan usefulness (−2..+2)",
+    ("van_der_laan", "satisfying"): "Van der Laan satisfying (−2..+2)",
+    ("nausea", "level"): "Nausea level (1–6)",
 }
 
 
-def _mean_sd_text(values: list[float]) -> str:
-    if not values:
-        return "–"
-    mean = sum(values) / len(values)
-    if len(values) < 2:
+def _mean_sd_text(summary) -> str:
+    """A summary row (`n, mean, sd`) as "mean (SD), n = …"."""
+    mean = float(summary["mean"])
+    if summary["n"] < 2:
         return f"{mean:.2f} (n = 1)"
-    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (len(values) - 1))
-    return f"{mean:.2f} ({sd:.2f}), n = {len(values)}"
+    return f"{mean:.2f} ({float(summary['sd']):.2f}), n = {int(summary['n'])}"
 
 
 @router.get("/console/studies/{study_id}/statistics/data")

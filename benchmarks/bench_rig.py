@@ -28,6 +28,7 @@ import numpy as np
 import zenoh
 
 from backend.core.config import ZenohSettings
+from controller.drive import DriveSpec
 from controller.messages import GuidanceCommand, Health, TrialCommand, TrialStatus, VehicleState
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
@@ -203,9 +204,7 @@ def sim_trial(trial_seconds: float | None) -> dict[str, float]:
                 "start",
                 trial_id="bench",
                 participant="bench",
-                condition="TLC",
-                lane_width=3.0,
-                kind="test",
+                drive=DriveSpec(law="tlc", lane_width=3.0, kind="test"),
                 duration=trial_seconds,
             )
             session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())

@@ -21,9 +21,10 @@ import time
 
 
 def bench_trial_run(steps: int = 20_000) -> tuple[float, float]:
+    from controller.drive import DriveSpec
     from controller.simulation import TrialRun, TrialSpec
 
-    run = TrialRun(TrialSpec("P01", "TLC", 3.0, "test", seed=1))
+    run = TrialRun(TrialSpec("P01", DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=1)))
     for _ in range(2000):  # compile and get going
         run.step(0.0)
     costs = []

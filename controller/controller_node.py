@@ -1,9 +1,13 @@
 """The controller node: answers every vehicle state with a safe guidance torque.
 
 Subscribes to `vehicle/state` and `trial/command`; for each state it computes the torque of
-the active condition with `controller.guidance.guidance_torque` (MAN → 0), passes it through
+the trial's law with its parameters (the start command's `controller.drive.DriveSpec`) with
+`controller.guidance.guidance_torque` (man → 0), on the drive's lane width: a state whose
+lane width differs from the drive's is refused (zero torque, flag `WIDTH_MISMATCH`, logged
+and counted), never averaged or silently preferred. It passes the torque through
 the safety layer (`controller.safety`), drives the motor backend, and publishes a
-`GuidanceCommand` on `guidance/torque` echoing the state's `seq` and `t`, all inside the
+`GuidanceCommand` on `guidance/torque` echoing the state's `seq` and `t` and the law that
+answered, all inside the
 zenoh callback (no thread hand-off on the hot path). A main loop ticks every `tick_period`:
 the watchdog (which publishes its ramp to zero), the motor's `poll` (a hardware wheel's
 angle goes out on `wheel/state`), and once a second `health/controller`.
@@ -25,10 +29,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controller.guidance import DEFAULT_VEHICLE_WIDTH, guidance_torque
+from controller.drive import DriveSpec
+from controller.guidance import (
+    DEFAULT_VEHICLE_WIDTH,
+    REFERENCE_PARAMS,
+    TLC_PARAMS,
+    guidance_torque,
+)
 from controller.health import RateLimitedLog, install_stop_signals
 from controller.messages import (
-    CONDITIONS,
     GuidanceCommand,
     GuidanceFlags,
     Health,
@@ -39,6 +48,7 @@ from controller.messages import (
 )
 from controller.motors.base import MotorBackend
 from controller.safety import SafetyFilter, SafetyLimits
+from controller.vocabulary import check_law
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
     TRIAL_COMMAND,
@@ -60,8 +70,9 @@ NODE = "controller"
 class ControllerOptions:
     """How the controller node runs."""
 
-    condition: str | None = None
-    """Fixed condition ("MAN", "REF", "TLC") overriding trial commands; None = follow them."""
+    law: str | None = None
+    """Fixed law ("man", "ref", "tlc", default parameters) overriding the trial commands'
+    drives; None = follow them. (The sim refuses torques of a law that is not its trial's.)"""
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     """Safety limits (saturation, rate limit, watchdog)."""
     vehicle_width: float = DEFAULT_VEHICLE_WIDTH
@@ -72,10 +83,8 @@ class ControllerOptions:
     """Period of `health/controller` [s]."""
 
     def __post_init__(self) -> None:
-        if self.condition is not None:
-            if not isinstance(self.condition, str) or self.condition.upper() not in CONDITIONS:
-                raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
-            object.__setattr__(self, "condition", self.condition.upper())
+        if self.law is not None:
+            object.__setattr__(self, "law", check_law(self.law))
         for name in ("vehicle_width", "tick_period", "health_period"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
@@ -92,7 +101,10 @@ class ControllerCore:
         self.options = options
         self.motor = motor
         self.safety = SafetyFilter(options.limits)
-        self.condition = options.condition or "MAN"
+        self.drive: DriveSpec | None = None
+        """The running trial's drive (None before the first start: man, or the fixed law,
+        on the state's lane width)."""
+        self.law = options.law or "man"
         self.start = start
         self.last_state: VehicleState | None = None
         self.malformed = 0
@@ -101,8 +113,10 @@ class ControllerCore:
         self.answers = 0
         self.rate_limited = 0
         self.law_errors = 0
+        self.width_mismatches = 0
         self.wheel_seq = 0
         self._log_malformed = RateLimitedLog(log)
+        self._log_mismatch = RateLimitedLog(log)
         self._latencies: deque[float] = deque(maxlen=100_000)
         self._window_start = start
         self._window_states = 0
@@ -111,8 +125,8 @@ class ControllerCore:
 
     # -- the hot path -------------------------------------------------------------------
 
-    def law_torque(self, state: VehicleState) -> tuple[float, bool]:
-        """(raw torque of the active law [N·m], whether the state was usable)."""
+    def law_torque(self, state: VehicleState) -> tuple[float, int]:
+        """(raw torque of the active law [N·m], `GuidanceFlags` refusing the state or 0)."""
         values = (
             state.lateral_offset,
             state.heading_error,
@@ -122,27 +136,43 @@ class ControllerCore:
             state.lane_width,
         )
         if not all(math.isfinite(v) for v in values):
-            return 0.0, False
-        if self.condition == "MAN":
-            return 0.0, True
+            return 0.0, GuidanceFlags.INVALID_INPUT
+        drive = self.drive
+        lane_width = state.lane_width
+        if drive is not None:
+            if abs(state.lane_width - drive.lane_width) > 1e-9:
+                self.width_mismatches += 1
+                self._log_mismatch(
+                    "refused state %d: its lane width %.3f m is not the trial's %.3f m",
+                    state.seq,
+                    state.lane_width,
+                    drive.lane_width,
+                )
+                return 0.0, GuidanceFlags.WIDTH_MISMATCH
+            lane_width = drive.lane_width
+        if self.law == "man":
+            return 0.0, 0
+        use_drive = drive is not None and drive.law == self.law
         try:
             torque = float(
                 guidance_torque(
-                    self.condition,
+                    self.law,
                     state.lateral_offset,
                     state.heading_error,
                     state.speed,
                     state.path_curvature,
                     state.road_curvature,
-                    state.lane_width,
+                    lane_width,
                     self.options.vehicle_width,
+                    drive.reference_params if use_drive else REFERENCE_PARAMS,
+                    drive.tlc_params if use_drive else TLC_PARAMS,
                 )
             )
         except (ValueError, ArithmeticError) as error:
             self.law_errors += 1
             log.warning("guidance law failed on state %d: %s", state.seq, error)
-            return 0.0, False
-        return torque, True
+            return 0.0, GuidanceFlags.INVALID_INPUT
+        return torque, 0
 
     def handle_state(self, payload: Any, now: float) -> GuidanceCommand | None:
         """Answer one `vehicle/state` payload; None (and counted) when it is malformed."""
@@ -158,14 +188,15 @@ class ControllerCore:
         self.last_state = state
         self.states += 1
         self._window_states += 1
-        demand, valid = self.law_torque(state)
-        decision = self.safety.apply(now, demand, valid=valid)
+        demand, refused = self.law_torque(state)
+        decision = self.safety.apply(now, demand, valid=not refused)
         if decision.flags & GuidanceFlags.RATE_LIMITED:
             self.rate_limited += 1
         applied = self.motor.command(decision.torque, now)
         self._output_torque = applied
         self.answers += 1
-        return GuidanceCommand(state.seq, state.t, applied, self.condition, decision.flags)
+        flags = decision.flags | (refused & GuidanceFlags.WIDTH_MISMATCH)
+        return GuidanceCommand(state.seq, state.t, applied, self.law, flags)
 
     def record_latency(self, seconds: float) -> None:
         self._latencies.append(seconds)
@@ -188,15 +219,22 @@ class ControllerCore:
         if command.action == "reset":
             self.safety.reset()
             log.info("emergency stop cleared")
-        elif command.action == "start" and self.options.condition is None:
-            self.condition = command.condition
-            log.info("trial %s: condition %s", command.trial_id, self.condition)
+        elif command.action == "start":
+            self.drive = command.drive
+            self.law = self.options.law or command.drive.law
+            log.info(
+                "trial %s: law %s %s on %g m",
+                command.trial_id,
+                self.law,
+                dict(command.drive.parameters) if self.law == command.drive.law else "(fixed)",
+                command.drive.lane_width,
+            )
         return None
 
     def _command_for_last_state(self, torque: float, flags: int) -> GuidanceCommand:
         state = self.last_state
         seq, t = (state.seq, state.t) if state is not None else (0, 0.0)
-        return GuidanceCommand(seq, t, torque, self.condition, flags)
+        return GuidanceCommand(seq, t, torque, self.law, flags)
 
     def tick(self, now: float) -> tuple[GuidanceCommand | None, WheelState | None]:
         """Watchdog and motor service; returns what to publish."""
@@ -226,7 +264,7 @@ class ControllerCore:
         else:
             p50 = p99 = worst = math.nan
         values = {
-            "condition": self.condition,
+            "law": self.law,
             "motor": self.motor.name,
             "state_rate_hz": self._window_states / window,
             "loop_rate_hz": self._window_ticks / window,
@@ -243,6 +281,7 @@ class ControllerCore:
             "rate_limited": self.rate_limited,
             "invalid_inputs": self.safety.invalid_inputs,
             "law_errors": self.law_errors,
+            "width_mismatches": self.width_mismatches,
             "estop": self.safety.estopped,
             "torque": self._output_torque,
         }
@@ -305,9 +344,9 @@ def main(
         session.declare_subscriber(key(rig, VEHICLE_STATE), on_state)
         session.declare_subscriber(key(rig, TRIAL_COMMAND), on_command)
         log.info(
-            "controller on rig %s: condition %s, motor %s",
+            "controller on rig %s: law %s, motor %s",
             rig,
-            options.condition or "from trial commands (MAN until then)",
+            options.law or "from trial commands (man until then)",
             motor.name,
         )
 

@@ -16,27 +16,17 @@ from __future__ import annotations
 import enum
 import json
 import math
-import re
 import struct
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
-CONDITIONS = ("MAN", "REF", "TLC")
-TRIAL_KINDS = ("training", "test")
+from controller.drive import DriveSpec
+from controller.vocabulary import LAWS, check_law, is_road_name  # noqa: F401 (re-exported)
+
 TRIAL_ACTIONS = ("start", "stop", "abort", "estop", "reset")
 TRIAL_STATES = ("idle", "running", "finished", "stopped", "aborted", "error")
-
-ROAD_NAME = re.compile(r"[a-z0-9_-]{1,64}")
-"""A road is named (a file stem of the roads directory, `controller.road.load_road`), never
-given as a path."""
-
-
-def is_road_name(name: object) -> bool:
-    """Whether ``name`` is a road name: ``^[a-z0-9_-]+$``, at most 64 characters."""
-    return isinstance(name, str) and ROAD_NAME.fullmatch(name) is not None
-
 
 _HEADER = struct.Struct("<BB")
 """Binary header: message type id, schema version."""
@@ -68,6 +58,9 @@ class GuidanceFlags(enum.IntFlag):
     STALE_TORQUE = 32
     """Set by the sim node, never by the controller: no fresh guidance torque answered the
     step, so none was applied (the controller was silent, late or gone)."""
+    WIDTH_MISMATCH = 64
+    """Set by the controller: the state's lane width is not the trial command's, so the
+    state was refused (zero torque)."""
 
 
 FORCED_ZERO_FLAGS = GuidanceFlags.WATCHDOG | GuidanceFlags.ESTOP | GuidanceFlags.INVALID_INPUT
@@ -81,6 +74,7 @@ _ALL_FLAGS = int(
     | GuidanceFlags.ESTOP
     | GuidanceFlags.INVALID_INPUT
     | GuidanceFlags.STALE_TORQUE
+    | GuidanceFlags.WIDTH_MISMATCH
 )
 
 
@@ -214,7 +208,7 @@ class VehicleState:
 class GuidanceCommand:
     """The guidance torque answering one `VehicleState` (echoes its `seq` and `t`)."""
 
-    SCHEMA_VERSION: ClassVar[int] = 1
+    SCHEMA_VERSION: ClassVar[int] = 2
     _STRUCT: ClassVar[struct.Struct] = struct.Struct("<BBQddBH")
 
     seq: int
@@ -223,8 +217,8 @@ class GuidanceCommand:
     """`t` of the answered state [s]."""
     torque: float
     """Guidance torque to apply, + counter-clockwise [N·m]."""
-    condition: str
-    """Active condition, "MAN", "REF" or "TLC"."""
+    law: str
+    """The law that answered: "man", "ref" or "tlc" (the sim checks it is the trial's)."""
     flags: int = 0
     """`GuidanceFlags` bit field."""
 
@@ -232,9 +226,7 @@ class GuidanceCommand:
         object.__setattr__(self, "seq", _check_uint(self.seq, "seq", 64))
         object.__setattr__(self, "t", _check_float(self.t, "t"))
         object.__setattr__(self, "torque", _check_float(self.torque, "torque"))
-        if not isinstance(self.condition, str) or self.condition.upper() not in CONDITIONS:
-            raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
-        object.__setattr__(self, "condition", self.condition.upper())
+        object.__setattr__(self, "law", check_law(self.law))
         raw = int(self.flags) if isinstance(self.flags, enum.IntFlag) else self.flags
         flags = _check_uint(raw, "flags", 16)
         if flags & ~_ALL_FLAGS:
@@ -252,20 +244,20 @@ class GuidanceCommand:
             self.seq,
             self.t,
             self.torque,
-            CONDITIONS.index(self.condition),
+            LAWS.index(self.law),
             self.flags,
         )
 
     @classmethod
     def from_bytes(cls, data: Any) -> GuidanceCommand:
         buf = _as_bytes(data)
-        seq, t, torque, condition_code, flags = _unpack_exact(
+        seq, t, torque, law_code, flags = _unpack_exact(
             cls._STRUCT, buf, _TYPE_GUIDANCE_COMMAND, cls.SCHEMA_VERSION, cls.__name__
         )
-        if condition_code >= len(CONDITIONS):
-            raise MessageError(f"{cls.__name__}: unknown condition code {condition_code}")
+        if law_code >= len(LAWS):
+            raise MessageError(f"{cls.__name__}: unknown law code {law_code}")
         try:
-            return cls(seq, t, torque, CONDITIONS[condition_code], flags)
+            return cls(seq, t, torque, LAWS[law_code], flags)
         except ValueError as error:
             raise MessageError(f"{cls.__name__}: {error}") from error
 
@@ -497,21 +489,14 @@ def _optional_float(value: Any, name: str, *, positive: bool = False) -> float |
 class TrialCommand:
     """Start, stop, abort, e-stop or reset a trial (backend → sim and controller nodes).
 
-    A "start" needs `condition`, `lane_width` and `kind`; the others only `action`.
+    A "start" carries the trial's whole `drive` (`controller.drive.DriveSpec`: law and its
+    parameters, lane width, road, speed, kind, seed, run token); the others only `action`
+    (and the `trial_id` they concern). Version 2: version 1 spelt a condition, a width and
+    a road instead of the drive, and carried no law parameters or speed.
     """
 
-    SCHEMA_VERSION: ClassVar[int] = 1
-    _FIELDS: ClassVar[tuple[str, ...]] = (
-        "action",
-        "trial_id",
-        "participant",
-        "condition",
-        "lane_width",
-        "kind",
-        "road",
-        "seed",
-        "duration",
-    )
+    SCHEMA_VERSION: ClassVar[int] = 2
+    _FIELDS: ClassVar[tuple[str, ...]] = ("action", "trial_id", "participant", "drive", "duration")
 
     action: str
     """One of "start", "stop", "abort", "estop", "reset"."""
@@ -519,16 +504,8 @@ class TrialCommand:
     """Backend's trial identifier, echoed in `TrialStatus`."""
     participant: str | None = None
     """Participant code."""
-    condition: str | None = None
-    """"MAN", "REF" or "TLC"."""
-    lane_width: float | None = None
-    """Lane width [m] (3.0 normal, 5.0 wide)."""
-    kind: str | None = None
-    """"training" or "test"."""
-    road: str = "oudshoorn2018"
-    """Road name for `controller.road.load_road` (`is_road_name`; never a path)."""
-    seed: int = 0
-    """Seed of the simulated driver's noise [-]."""
+    drive: DriveSpec | None = None
+    """What to drive (needed by "start"); a dict is read with `DriveSpec.from_dict`."""
     duration: float | None = None
     """Stop the trial after this much simulated time [s]; None = drive the whole road."""
 
@@ -539,28 +516,23 @@ class TrialCommand:
             value = getattr(self, name)
             if value is not None and not isinstance(value, str):
                 raise ValueError(f"{name} must be a string or None, got {value!r}")
-        if self.condition is not None:
-            if not isinstance(self.condition, str) or self.condition.upper() not in CONDITIONS:
-                raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
-            object.__setattr__(self, "condition", self.condition.upper())
-        if self.kind is not None and self.kind not in TRIAL_KINDS:
-            raise ValueError(f"kind must be one of {TRIAL_KINDS}, got {self.kind!r}")
-        object.__setattr__(
-            self, "lane_width", _optional_float(self.lane_width, "lane_width", positive=True)
-        )
+        if self.drive is not None and not isinstance(self.drive, DriveSpec):
+            object.__setattr__(self, "drive", DriveSpec.from_dict(self.drive))
         object.__setattr__(
             self, "duration", _optional_float(self.duration, "duration", positive=True)
         )
-        if not is_road_name(self.road):  # never echoed: it may be a probe for a file
-            raise ValueError("road must be a road name (a-z, 0-9, '_', '-'), not a path")
-        object.__setattr__(self, "seed", _check_uint(self.seed, "seed", 63))
-        if self.action == "start":
-            missing = [n for n in ("condition", "lane_width", "kind") if getattr(self, n) is None]
-            if missing:
-                raise ValueError(f"a start command needs {', '.join(missing)}")
+        if self.action == "start" and self.drive is None:
+            raise ValueError("a start command needs a drive")
+
+    @property
+    def run_token(self) -> str | None:
+        """The run token of the drive (None for commands without a drive)."""
+        return self.drive.run_token if self.drive is not None else None
 
     def to_bytes(self) -> bytes:
         body = {name: getattr(self, name) for name in self._FIELDS}
+        if self.drive is not None:
+            body["drive"] = self.drive.to_dict()
         return _encode_json(type(self).__name__, self.SCHEMA_VERSION, body)
 
     @classmethod

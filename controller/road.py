@@ -31,7 +31,7 @@ from numba import njit
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from controller.kernels import scalar_or_array
-from controller.messages import is_road_name
+from controller.vocabulary import is_road_name
 
 SECTIONS = ("straight", "curve", "winding")
 """Kinds of road section (science.md names): index 0, 1, 2 in :attr:`Road.section_codes`."""

@@ -1,12 +1,16 @@
 """The sim node: one trial at a time, stepped in real time, over zenoh.
 
 It owns time for a trial. On a `trial/command` "start" it builds a
-`controller.simulation.TrialRun` and steps it at `rate` (1 kHz default) on absolute
+`controller.simulation.TrialRun` from the command's drive (`controller.drive.DriveSpec`: the
+road, the lane width, the speed, the seed) and steps it at `rate` (1 kHz default) on absolute
 monotonic deadlines (sleep, then a short spin), publishing `vehicle/state` after every
 step, `telemetry` rows sampled at 100 Hz in small batches, and `trial/status` a few times a
 second and on every change. Each step applies the latest `guidance/torque` with zero-order
 hold, but only if it is fresh: it must answer a state of this trial at most
-`torque_staleness` old (in trial time), else the demand is zero. The sim never trusts a
+`torque_staleness` old (in trial time) and come from the trial's law (the `GuidanceCommand`
+echoes which law answered; another law's torque counts as `wrong_law_steps`), else the
+demand is zero. A controller that refuses the trial's states because their lane width is not
+the command's (flag `WIDTH_MISMATCH`) ends the trial as an error at once. The sim never trusts a
 torque: the demand passes through its own `controller.safety.SafetyFilter` (saturation and
 rate limit in trial time, the same `SafetyLimits` as the controller's) before it reaches the
 simulated wheel, and the clipped and rate-limited steps are counted in `health/sim`, so no
@@ -182,6 +186,7 @@ class SimCore:
         """Steps whose guidance torque was above the torque limit and clipped [count]."""
         self.rate_limited_torque_steps = 0
         """Steps whose guidance torque changed faster than the rate limit allows [count]."""
+        self.wrong_law_steps = 0
 
     # -- inputs from other nodes ---------------------------------------------------------
 
@@ -279,16 +284,10 @@ class SimCore:
         if self.options.driver == "wheel" and self._latest_wheel is None:
             self.status = TrialStatus(command.trial_id, "error", message="no wheel/state received")
             return self.status
+        drive = command.drive
         try:
-            spec = TrialSpec(
-                participant=command.participant or "",
-                condition=command.condition,
-                lane_width=command.lane_width,
-                kind=command.kind,
-                seed=command.seed,
-                road=command.road,
-            )
-            run = TrialRun(spec, self.road(command.road), dt=self.options.period)
+            spec = TrialSpec(participant=command.participant or "", drive=drive)
+            run = TrialRun(spec, self.road(drive.road), dt=self.options.period)
         except (ValueError, OSError, KeyError) as error:
             log.error("cannot start trial %s: %s", command.trial_id, error)
             self.status = TrialStatus(command.trial_id, "error", message=str(error))
@@ -297,12 +296,13 @@ class SimCore:
         self._latest_torque = None  # never apply an answer to a previous trial's state
         self._rows = []
         log.info(
-            "trial %s started: %s, %s m, %s, road %s",
+            "trial %s started: law %s, %s m, %s, road %s, %.2f m/s",
             command.trial_id,
-            command.condition,
-            command.lane_width,
-            command.kind,
-            command.road,
+            drive.law,
+            drive.lane_width,
+            drive.kind,
+            drive.road,
+            drive.speed,
         )
         return self._set_status("running")
 
@@ -355,6 +355,9 @@ class SimCore:
         and changing no faster than the rate limit allows, in trial time)."""
         command = self._latest_torque
         trial = self.trial
+        if command is not None and command.law != trial.command.drive.law:
+            self.wrong_law_steps += 1
+            command = None
         fresh = (
             command is not None
             and command.seq <= trial.seq
@@ -389,6 +392,14 @@ class SimCore:
     def step(self, now: float) -> list[Any]:
         """Advance the running trial one step; returns the messages to publish, in order."""
         trial = self.trial
+        refused = self._latest_torque
+        if refused is not None and refused.flags & GuidanceFlags.WIDTH_MISMATCH:
+            drive = trial.command.drive
+            return self._end(
+                "error",
+                f"the controller refused the trial's states: their lane width is not the "
+                f"command's {drive.lane_width:g} m",
+            )
         torque = self.guidance_for_step()
         try:
             trial.run.step(torque, self.wheel_for_step(now))
@@ -562,6 +573,7 @@ def main(
                         "stale_wheel_steps": core.stale_wheel_steps,
                         "clamped_torque_steps": core.clamped_torque_steps,
                         "rate_limited_torque_steps": core.rate_limited_torque_steps,
+                        "wrong_law_steps": core.wrong_law_steps,
                         "malformed": core.malformed,
                     }
                     health_publisher.put(Health(NODE, now - core.start, values).to_bytes())
@@ -583,6 +595,7 @@ def main(
 
 def _warm_up(core: SimCore) -> None:
     """Compile and cache the simulation kernels before any deadline is at stake."""
+    from controller.drive import DriveSpec
     from controller.simulation import TrialRun, TrialSpec
 
     try:
@@ -590,7 +603,8 @@ def _warm_up(core: SimCore) -> None:
     except (ValueError, OSError) as error:
         log.warning("warm-up skipped: %s", error)
         return
-    run = TrialRun(TrialSpec("warmup", "MAN", 3.0, "test", 0), road, dt=core.options.period)
+    drive = DriveSpec(law="man", lane_width=3.0, kind="test")
+    run = TrialRun(TrialSpec("warmup", drive), road, dt=core.options.period)
     for _ in range(3):
         run.step(0.0)
         run.telemetry_row()

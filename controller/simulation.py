@@ -16,13 +16,18 @@ body states v_y, r, the wheel angle θ and rate θ̇, and the speed u, by classi
 guidance torque, the driver's (delayed) intent and its motor noise held over a step. The
 world pose (x, y, yaw) is computed from the road only for telemetry.
 
-Randomness: each trial has its own generator seeded by ``TrialSpec.seed`` and draws its
+What a trial drives — law and its parameters, lane width, road, speed, kind, seed — is its
+``controller.drive.DriveSpec`` (``TrialSpec.drive``), the value the rig's trial command
+carries too.
+
+Randomness: each trial has its own generator seeded by its drive's ``seed`` and draws its
 motor-noise normals in blocks of :data:`NOISE_BLOCK` steps, so a trial gives identical
 results alone (TrialRun), in any batch, in any process.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +39,7 @@ from numba import njit
 import controller.driver as driver_module
 import controller.road as road_module
 import controller.vehicle as vehicle_module
+from controller.drive import DriveSpec
 from controller.driver import (
     DriverParams,
     delay_steps,
@@ -41,7 +47,7 @@ from controller.driver import (
     limb_torque,
     noise_step,
 )
-from controller.guidance import CONDITIONS, guidance_torque
+from controller.guidance import guidance_torque
 from controller.kernels import drop_stale_numba_cache
 from controller.road import (
     SECTIONS,
@@ -68,7 +74,6 @@ drop_stale_numba_cache(
     __file__, (road_module.__file__, vehicle_module.__file__, driver_module.__file__)
 )
 
-TRIAL_KINDS = ("training", "test")
 NOISE_BLOCK = 1000
 """Motor-noise normals are drawn per trial in blocks of this many steps."""
 TELEMETRY_RATE = 100.0
@@ -109,29 +114,23 @@ class TrialSpec:
 
     participant: str
     """Pseudonymous code, e.g. "P01"."""
-    condition: str
-    """"MAN", "REF" or "TLC"."""
-    lane_width: float
-    """[m] (3 normal, 5 wide)."""
-    kind: str
-    """"training" or "test"."""
-    seed: int
-    """Seed of the trial's motor noise."""
-    road: str = "oudshoorn2018"
-    """Road name (``data/roads/<road>.yaml``)."""
+    drive: DriveSpec
+    """What to drive: law and parameters, lane width, road, speed, kind, seed."""
+    condition: str = ""
+    """The protocol's label of the trial's condition (e.g. "TLC2"); only recorded."""
     driver: DriverParams | None = None
     """The simulated driver; None = the median driver ``DriverParams()``."""
 
     def __post_init__(self) -> None:
-        if self.condition.upper() not in CONDITIONS:
-            raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
-        object.__setattr__(self, "condition", self.condition.upper())
-        if self.kind not in TRIAL_KINDS:
-            raise ValueError(f"kind must be one of {TRIAL_KINDS}, got {self.kind!r}")
-        if not (math.isfinite(self.lane_width) and self.lane_width > 0.0):
-            raise ValueError(f"lane_width must be > 0 m, got {self.lane_width}")
-        if not isinstance(self.seed, int | np.integer) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not isinstance(self.condition, str):
+            raise ValueError(f"condition must be a label, got {self.condition!r}")
+        if not isinstance(self.drive, DriveSpec):
+            raise ValueError(f"drive must be a DriveSpec, got {type(self.drive).__name__}")
+
+    @property
+    def lane_width(self) -> float:
+        """[m]"""
+        return self.drive.lane_width
 
     @property
     def driver_params(self) -> DriverParams:
@@ -145,6 +144,18 @@ class ModelParams:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     wheel: SteeringWheelParams = field(default_factory=SteeringWheelParams)
     speed: SpeedProfile = field(default_factory=SpeedProfile)
+
+
+def model_for(specs: Sequence[TrialSpec], model: ModelParams | None = None) -> ModelParams:
+    """``model`` (default ``ModelParams()``) cruising at the speed the drives share [m/s]."""
+    model = model or ModelParams()
+    speeds = {spec.drive.speed for spec in specs}
+    if len(speeds) > 1:
+        raise ValueError(f"trials of one batch must share a speed, got {sorted(speeds)} m/s")
+    if not speeds:
+        return model
+    speed = dataclasses.replace(model.speed, cruise_speed=speeds.pop())
+    return dataclasses.replace(model, speed=speed)
 
 
 # --- the kernel -------------------------------------------------------------------------
@@ -351,7 +362,7 @@ class _Batch:
         self.guidance = np.zeros(n)
         self.measured = np.full(n, np.nan)
         self.lane_widths = np.array([spec.lane_width for spec in specs], dtype=float)
-        self.generators = [np.random.default_rng(int(spec.seed)) for spec in specs]
+        self.generators = [np.random.default_rng(int(spec.drive.seed)) for spec in specs]
         self.normals = np.zeros((n, NOISE_BLOCK))
         self.record_every = max(1, round(1.0 / (TELEMETRY_RATE * dt)))
         self.intent_every = max(1, round(VISUAL_PERIOD / dt))
@@ -463,21 +474,22 @@ def simulate_batch(
     """Simulate ``specs`` together (vectorised) and return each trial's 100 Hz telemetry.
 
     The guidance torque of every trial is computed each step from its current state by
-    ``controller.guidance.guidance_torque`` and applied over the step (zero-order hold),
-    as the real-time controller does. ``road`` defaults to the road of the specs (all must
-    name the same road). ``progress`` is called about once per simulated second with the
-    fraction of the work done (0..1: the mean over trials of the fraction of road driven).
+    ``controller.guidance.guidance_torque`` with its drive's law and parameters and applied
+    over the step (zero-order hold), as the real-time controller does. ``road`` defaults to
+    the road of the specs (all must name the same road); all must share a speed.
+    ``progress`` is called about once per simulated second with the fraction of the work
+    done (0..1: the mean over trials of the fraction of road driven).
     ``duration`` [s] ends every trial after that time (None: drive the road to the stop).
     """
     specs = list(specs)
     if not specs:
         return []
     if road is None:
-        names = {spec.road for spec in specs}
+        names = {spec.drive.road for spec in specs}
         if len(names) != 1:
             raise ValueError(f"specs name several roads {sorted(names)}; pass one road")
         road = load_road(names.pop())
-    model = model or ModelParams()
+    model = model_for(specs, model)
     longest = model.speed.duration_estimate(road.length)
     if duration is not None:
         if not (math.isfinite(duration) and duration > 0.0):
@@ -485,21 +497,23 @@ def simulate_batch(
         longest = min(longest, float(duration))
     max_steps = round(longest / dt)
     rows = max_steps // max(1, round(1.0 / (TELEMETRY_RATE * dt))) + 2
-    # Trials grouped by condition so that each group's state columns are contiguous views.
-    order = sorted(range(len(specs)), key=lambda i: CONDITIONS.index(specs[i].condition))
+    # Trials grouped by law and parameters so that each group's rows are contiguous views.
+    keys = sorted({spec.drive.law_key for spec in specs})
+    order = sorted(range(len(specs)), key=lambda i: keys.index(specs[i].drive.law_key))
     batch = _Batch([specs[i] for i in order], road, dt, model, rows)
     groups = []
-    for condition in ("REF", "TLC"):
-        members = [j for j, i in enumerate(order) if specs[i].condition == condition]
-        if members:
-            groups.append((condition, slice(members[0], members[-1] + 1)))
+    for key in keys:
+        members = [j for j, i in enumerate(order) if specs[i].drive.law_key == key]
+        drive = specs[order[members[0]]].drive
+        if drive.guided:
+            groups.append((drive, slice(members[0], members[-1] + 1)))
     vehicle_width = model.vehicle.front_track
     state, out, widths = batch.state, batch.out, batch.lane_widths
     report_every = max(1, round(1.0 / dt))
     for step in range(max_steps):
-        for condition, rows_of in groups:
+        for drive, rows_of in groups:
             batch.guidance[rows_of] = guidance_torque(
-                condition,
+                drive.law,
                 state[rows_of, LAT],
                 state[rows_of, HEAD],
                 state[rows_of, SPEED],
@@ -507,6 +521,8 @@ def simulate_batch(
                 out[rows_of, OUT_ROAD_CURVATURE],
                 widths[rows_of],
                 vehicle_width,
+                drive.reference_params,
+                drive.tlc_params,
             )
         running = batch.step()
         if progress is not None and (step % report_every == 0 or running == 0):
@@ -591,8 +607,8 @@ class TrialRun:
         model: ModelParams | None = None,
     ) -> None:
         self.spec = spec
-        self.road = road if road is not None else load_road(spec.road)
-        self.model = model or ModelParams()
+        self.road = road if road is not None else load_road(spec.drive.road)
+        self.model = model_for([spec], model)
         self._batch = _Batch([spec], self.road, dt, self.model, rows=1)
         self._sections = np.asarray(SECTIONS, dtype=object)[self.road.section_codes]
         self.dt = self._batch.dt

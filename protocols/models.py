@@ -1,6 +1,7 @@
 """Typed models of a declarative study protocol, validated when a protocol file is loaded.
 
-A protocol says which conditions exist (and the controller law each one runs), what one
+A protocol says which conditions exist (each a label for a guidance law of
+``controller.vocabulary.LAWS`` and, optionally, other parameters for it), what one
 block of trials looks like (trial kinds and lane widths), how condition and width orders
 are counterbalanced, which questionnaires follow which trials, the breaks, and the stop
 rules. From that it derives the fixed list of :attr:`Protocol.sequences` and, for one
@@ -20,8 +21,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    AliasChoices,
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 
+from controller.drive import DriveSpec, law_params
+from controller.vocabulary import QUESTIONNAIRE_NAMES, Law, QuestionnaireName, TrialKind
 from protocols.counterbalance import condition_orders
 
 __all__ = [
@@ -39,12 +49,6 @@ __all__ = [
     "TrialSlot",
 ]
 
-QUESTIONNAIRE_NAMES = ("nasa_tlx", "nausea", "van_der_laan")
-"""Questionnaires the server knows (definitions and scoring in backend.questionnaires)."""
-
-TrialKind = Literal["training", "test"]
-Guidance = Literal["man", "ref", "tlc"]
-
 
 class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -54,17 +58,25 @@ class ConditionSpec(_Frozen):
     """One experimental condition and the controller setting that realises it."""
 
     name: str = Field(pattern=r"^[A-Z][A-Z0-9_]{0,15}$")
-    """Condition code used everywhere (e.g. "MAN", "REF", "TLC"); never shown to participants."""
-    guidance: Guidance
-    """Controller law the rig runs: man (no guidance torque), ref, tlc."""
+    """The condition's label, used everywhere (e.g. "MAN", "REF", "TLC", "TLC2"); never
+    shown to participants."""
+    law: Law = Field(validation_alias=AliasChoices("law", "guidance"))
+    """Guidance law the rig runs: man (no guidance torque), ref, tlc (``guidance:`` is
+    read too, the key of the first protocol files)."""
     label: str = ""
     """Human-readable description for the experimenter."""
     parameters: dict[str, float] = Field(default_factory=dict)
-    """Overrides of the law's parameters (field names of the controller's params dataclass)."""
+    """Overrides of the law's parameters (field names of the controller's params dataclass,
+    e.g. ``gain`` = K_cbg of tlc); checked at load."""
+
+    @model_validator(mode="after")
+    def _known_parameters(self) -> ConditionSpec:
+        law_params(self.law, self.parameters)
+        return self
 
     @property
     def has_guidance(self) -> bool:
-        return self.guidance != "man"
+        return self.law != "man"
 
 
 class TrialSlot(_Frozen):
@@ -103,7 +115,7 @@ class CounterbalanceSpec(_Frozen):
 class QuestionnaireRule(_Frozen):
     """A questionnaire and the trials it follows (rules apply in the order listed)."""
 
-    name: Literal["nasa_tlx", "nausea", "van_der_laan"]
+    name: QuestionnaireName
     after: Literal["every_trial", "guidance_trial"] = "every_trial"
     """every_trial, or guidance_trial = only after trials whose condition has guidance."""
     kinds: list[TrialKind] = Field(default_factory=lambda: ["training", "test"])
@@ -122,7 +134,7 @@ class BreakSpec(_Frozen):
 class StopRule(_Frozen):
     """Stop the session's remaining trials when an answer reaches a level."""
 
-    questionnaire: Literal["nasa_tlx", "nausea", "van_der_laan"]
+    questionnaire: QuestionnaireName
     item: str
     at_or_above: float
 
@@ -140,7 +152,7 @@ class TrialSettings(_Frozen):
     @field_validator("road")
     @classmethod
     def _road_is_a_name(cls, road: str) -> str:
-        from controller.messages import is_road_name
+        from controller.vocabulary import is_road_name
 
         if not is_road_name(road):
             raise ValueError("a road is named by a-z, 0-9, '_' and '-' (not a path)")
@@ -235,6 +247,28 @@ class Protocol(_Frozen):
             if rule.questionnaire not in {q.name for q in self.questionnaires}:
                 raise ValueError(f"stop rule on {rule.questionnaire!r}, which is never asked")
         return self
+
+    def drive(
+        self, condition: str, kind: str, lane_width: float, *, seed: int, run_token: str = ""
+    ) -> DriveSpec:
+        """The drive of one trial of ``condition`` (its law and parameters) on this road at
+        this speed: the one value the rig, the simulation and the analysis all get."""
+        spec = self.condition(condition)
+        return DriveSpec(
+            law=spec.law,
+            parameters=spec.parameters,
+            lane_width=float(lane_width),
+            kind=kind,
+            road=self.trial.road,
+            speed=self.trial.speed,
+            seed=seed,
+            run_token=run_token,
+        )
+
+    @property
+    def laws(self) -> dict[str, str]:
+        """Condition label → law, in the protocol's order."""
+        return {c.name: c.law for c in self.conditions}
 
     def condition(self, name: str) -> ConditionSpec:
         """The condition called ``name``."""

@@ -11,13 +11,13 @@ reference: >-
 target_participants: 24
 conditions:
   - name: MAN
-    guidance: man
+    law: man
     label: "Manual driving, no guidance torque"
   - name: REF
-    guidance: ref
+    law: ref
     label: "Reference-based guidance (Mulder, Abbink & Boer 2012), paper Eq. 20"
   - name: TLC
-    guidance: tlc
+    law: tlc
     label: "TLC-based guidance, paper Eqs. 21-24"
 lane_widths:
   normal: 3.0

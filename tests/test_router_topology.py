@@ -16,6 +16,7 @@ import pytest
 import zenoh
 
 from backend.core.config import ZenohSettings
+from controller.drive import DriveSpec
 from controller.messages import GuidanceCommand, Health, TrialCommand, TrialStatus
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
@@ -88,10 +89,7 @@ def test_nodes_in_client_mode_talk_through_a_router():
                 "start",
                 trial_id="routed-1",
                 participant="P01",
-                condition="TLC",
-                lane_width=3.0,
-                kind="test",
-                seed=1,
+                drive=DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=1),
                 duration=1.5,
             )
             session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())
@@ -102,7 +100,7 @@ def test_nodes_in_client_mode_talk_through_a_router():
 
             assert _wait_for(finished, 30)
         with lock:
-            tlc_torques = [c.torque for c in torques if c.condition == "TLC"]
+            tlc_torques = [c.torque for c in torques if c.law == "tlc"]
         assert len(tlc_torques) > 500  # ~1 kHz for 1.5 s, through the router
         assert any(abs(t) > 1e-3 for t in tlc_torques)
     finally:

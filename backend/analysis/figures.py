@@ -22,7 +22,19 @@ import numpy as np
 import pandas as pd
 
 CONDITION_COLORS = {"MAN": "#555555", "REF": "#0072B2", "TLC": "#D55E00"}
-"""Colour-blind-safe colours (Okabe-Ito) per condition."""
+"""Colour-blind-safe colours (Okabe-Ito) per condition of the paper."""
+OTHER_COLORS = ("#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000")
+"""Okabe-Ito colours for a protocol's other conditions, in their order."""
+
+
+def condition_color(level: str, levels) -> str:
+    """The colour of ``level`` among ``levels`` (the paper's fixed, the others in turn)."""
+    if level in CONDITION_COLORS:
+        return CONDITION_COLORS[level]
+    others = [c for c in levels if c not in CONDITION_COLORS]
+    return OTHER_COLORS[others.index(level) % len(OTHER_COLORS)]
+
+
 FORMATS = ("svg", "pdf", "png")
 
 
@@ -166,10 +178,9 @@ def figure4_data(
     lat_grid = np.linspace(-span, span, points)
     tlc_grid = np.linspace(0.0, tlc_cap, points)
     rows = []
-    from backend.analysis.stats import CONDITIONS
+    from backend.analysis.stats import condition_levels
 
-    present = [c for c in CONDITIONS if c in set(samples[condition])]
-    for level in present:
+    for level in condition_levels(samples, condition):
         part = samples[samples[condition] == level]
         lat = part["lateral_offset"].to_numpy(dtype=float)
         tlc = part["tlc"].to_numpy(dtype=float)
@@ -207,8 +218,9 @@ def figure4(data: pd.DataFrame, *, tlc_xmax: float = 8.0):
     """Figure 4: densities of lateral position (left) and TLC (right) per condition."""
     plt = _pyplot()
     figure, (left, right) = plt.subplots(1, 2, figsize=(6.8, 2.6))
+    levels = list(pd.unique(data["condition"]))
     for level, part in data.groupby("condition", sort=False):
-        color = CONDITION_COLORS.get(level)
+        color = condition_color(level, levels)
         lat = part[part["variable"] == "lateral_position"]
         left.plot(lat["x"], lat["density"], color=color, label=level)
         tlc = part[part["variable"] == "tlc"]
@@ -235,10 +247,11 @@ def figure5_data(
     *,
     bin_width: float = 0.4,
     tlc_cap: float,
-    conditions: Sequence[str] = ("REF", "TLC"),
+    conditions: Sequence[str] | None = None,
     min_samples: int = 50,
 ) -> pd.DataFrame:
-    """Mean absolute guidance torque per TLC bin, per condition.
+    """Mean absolute guidance torque per TLC bin, per condition (default: every guided
+    condition of the samples, `backend.analysis.stats.measure_conditions`).
 
     Returns
     -------
@@ -252,6 +265,10 @@ def figure5_data(
     if bin_width <= 0:
         raise ValueError("bin_width must be positive [s]")
     edges = np.arange(0.0, tlc_cap + bin_width, bin_width)
+    if conditions is None:
+        from backend.analysis.stats import TORQUE_MEASURE, measure_conditions
+
+        conditions = measure_conditions(TORQUE_MEASURE, samples)
     rows = []
     for level in conditions:
         part = samples[(samples["condition"] == level) & (samples["tlc"] < tlc_cap)]
@@ -283,17 +300,18 @@ def figure5_data(
 
 
 def figure5(data: pd.DataFrame, *, tlc_xmax: float = 8.0):
-    """Figure 5: mean |guidance torque| per 0.4 s TLC bin for REF and TLC."""
+    """Figure 5: mean |guidance torque| per 0.4 s TLC bin for the guided conditions."""
     plt = _pyplot()
     figure, ax = plt.subplots(figsize=(3.4, 2.6))
     width = float((data["tlc_high"] - data["tlc_low"]).iloc[0]) if len(data) else 0.4
+    levels = list(pd.unique(data["condition"]))
     for level, part in data.groupby("condition", sort=False):
         ax.plot(
             part["tlc_centre"],
             part["mean_abs_torque"],
             marker="o",
             markersize=2.5,
-            color=CONDITION_COLORS.get(level),
+            color=condition_color(level, levels),
             label=level,
         )
     ax.set_xlabel(f"TLC [s] (bins of {width:g} s)")
@@ -354,7 +372,7 @@ def measure_figure(
         data = data[np.isclose(data["lane_width"].astype(float), lane_width)]
     if "section" in data.columns:
         data = data[data["section"] == section]
-    levels = [c for c in measure_conditions(dv) if c in set(data["condition"])]
+    levels = measure_conditions(dv, data)
     if not levels:
         raise ValueError(f"no data to plot for {dv}")
     wide = data.pivot_table(index="participant", columns="condition", values=dv, aggfunc="mean")
@@ -400,7 +418,7 @@ def measures_grid_figure(
     figure, axes = plt.subplots(rows, columns, figsize=(2.3 * columns, 2.1 * rows), squeeze=False)
     rng = np.random.default_rng(0)
     for ax, dv in zip(axes.flat, dvs, strict=False):
-        levels = [c for c in measure_conditions(dv) if c in set(data["condition"])]
+        levels = measure_conditions(dv, data)
         wide = data.pivot_table(index="participant", columns="condition", values=dv)
         wide = wide.reindex(columns=levels)
         positions = np.arange(len(levels))

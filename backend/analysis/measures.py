@@ -97,7 +97,7 @@ REQUIRED_TELEMETRY = (
 )
 """Telemetry columns the measures need (plus `section` when filtering by section)."""
 
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 
 
 def _section_label(section: str | None) -> str:
@@ -409,7 +409,7 @@ def _measure_file(path_text: str, settings: dict, vehicle_width: float | None) -
     width = vehicle_width
     if width is None:
         width = float(metadata.get("vehicle_width", DEFAULT_VEHICLE_WIDTH))
-    return trial_measures_by_section(
+    measured = trial_measures_by_section(
         frame,
         window=tuple(settings["window"]),
         sections=settings["sections"],
@@ -418,6 +418,37 @@ def _measure_file(path_text: str, settings: dict, vehicle_width: float | None) -
         reversal_gap_deg=settings["reversal_gap_deg"],
         reversal_cutoff=settings["reversal_cutoff"],
     )
+    drive = metadata.get("drive") or {}
+    lane_widths = pd.unique(frame["lane_width"].to_numpy(dtype=float))
+    measured[_FILE_FACTS] = {
+        "lane_widths": [float(w) for w in lane_widths if np.isfinite(w)],
+        "condition": metadata.get("condition"),
+        "law": drive.get("law", metadata.get("law")),
+    }
+    return measured
+
+
+_FILE_FACTS = "_file"
+"""Cache entry of a file's own lane widths, condition and law (checked against the trials)."""
+
+
+def _check_agrees(trial: pd.Series, facts: dict, file: str) -> None:
+    """The trials table and the file describe the same drive, or ValueError says where not."""
+    width = float(trial["lane_width"])
+    wrong = [w for w in facts["lane_widths"] if abs(w - width) > 1e-9]
+    if wrong:
+        raise ValueError(
+            f"{file}: the trials table says lane width {width:g} m, its telemetry "
+            f"{', '.join(f'{w:g}' for w in wrong)} m"
+        )
+    if facts["condition"] is not None and facts["condition"] != trial["condition"]:
+        raise ValueError(
+            f"{file}: the trials table says condition {trial['condition']!r}, the file "
+            f"{facts['condition']!r}"
+        )
+    law = trial.get("law")
+    if isinstance(law, str) and facts["law"] is not None and facts["law"] != law:
+        raise ValueError(f"{file}: the trials table says law {law!r}, the file {facts['law']!r}")
 
 
 def measures_table(
@@ -439,7 +470,9 @@ def measures_table(
     Parameters
     ----------
     trials : one row per trial with `participant, condition, lane_width, kind, file`; any
-        further columns (sequence, block, ...) are carried through.
+        further columns (law, sequence, block, ...) are carried through. Each file's own
+        lane width (its telemetry), condition and law (its metadata) must agree with its
+        row, else ValueError: a measure is never computed on another drive than the table's.
     telemetry_dir : folder the `file` entries are relative to.
     window, tlc_cap, reversal_gap_deg, reversal_cutoff : see `trial_measures`.
     section : one filter (None = "all") or a sequence of them, e.g. `(None, "straight",
@@ -521,6 +554,7 @@ def measures_table(
     records = []
     other = [c for c in trials.columns if c not in TRIAL_COLUMNS]
     for (_, trial), key in zip(trials.iterrows(), keys, strict=True):
+        _check_agrees(trial, cache[key][_FILE_FACTS], str(trial["file"]))
         for label in labels:
             row = {c: trial[c] for c in TRIAL_COLUMNS}
             row.update(cache[key][label])
@@ -554,7 +588,8 @@ def samples_table(
 
     Returns
     -------
-    DataFrame with `TRIAL_COLUMNS` and `SAMPLE_COLUMNS`: `t` [s], `section`,
+    DataFrame with `TRIAL_COLUMNS` and `SAMPLE_COLUMNS` (and `law` when the trials have it):
+    `t` [s], `section`,
     `lateral_offset` [m], `steering_wheel_angle` [rad], `guidance_torque` [N·m], `tlc`
     [s] recomputed with the core function and capped at `tlc_cap`; only rows inside the
     window and section filter.
@@ -585,6 +620,8 @@ def samples_table(
         )
         for column in reversed(TRIAL_COLUMNS):
             part.insert(0, column, trial[column])
+        if "law" in trials.columns:
+            part["law"] = trial["law"]
         parts.append(part)
     if not parts:
         return pd.DataFrame(columns=[*TRIAL_COLUMNS, *SAMPLE_COLUMNS])

@@ -76,15 +76,20 @@ def score_questionnaires(raw: pd.DataFrame) -> pd.DataFrame:
 
 
 def questionnaire_summary(
-    scored: pd.DataFrame, scales: dict[str, Sequence[str]] | None = None
+    scored: pd.DataFrame,
+    scales: dict[str, Sequence[str]] | None = None,
+    *,
+    by: Sequence[str] = ("lane_width", "kind"),
 ) -> pd.DataFrame:
-    """Mean, SD, median and n of each summary scale per condition and road width.
+    """Mean, SD, median and n of each summary scale per condition (and ``by``: road width
+    and trial kind by default; ``by=()`` pools them).
 
     Returns
     -------
-    DataFrame `questionnaire, scale, condition, lane_width, kind, n, mean, sd, median`.
+    DataFrame `questionnaire, scale, condition, *by, n, mean, sd, median`, conditions in
+    the order of `backend.analysis.stats.condition_levels`.
     """
-    from backend.analysis.stats import CONDITIONS
+    from backend.analysis.stats import condition_levels
 
     scales = SUMMARY_SCALES if scales is None else scales
     wanted = [(q, s) for q, names in scales.items() for s in names]
@@ -92,15 +97,16 @@ def questionnaire_summary(
     for questionnaire, scale in wanted:
         mask |= (scored["questionnaire"] == questionnaire) & (scored["scale"] == scale)
     data = scored[mask]
+    by = list(by)
     summary = (
-        data.groupby(["questionnaire", "scale", "condition", "lane_width", "kind"])["score"]
+        data.groupby(["questionnaire", "scale", "condition", *by])["score"]
         .agg(n="count", mean="mean", sd="std", median="median")
         .reset_index()
     )
-    order = {c: i for i, c in enumerate(CONDITIONS)}
+    order = {c: i for i, c in enumerate(condition_levels(data))}
     summary["_order"] = summary["condition"].map(order)
     return (
-        summary.sort_values(["questionnaire", "scale", "lane_width", "kind", "_order"])
+        summary.sort_values(["questionnaire", "scale", *by, "_order"])
         .drop(columns="_order")
         .reset_index(drop=True)
     )

@@ -34,10 +34,14 @@ from itertools import combinations
 import numpy as np
 import pandas as pd
 
-CONDITIONS = ("MAN", "REF", "TLC")
-"""Guidance conditions in the paper's order."""
+from controller.vocabulary import GUIDED_LAWS, LAWS
+
+PAPER_CONDITIONS = ("MAN", "REF", "TLC")
+"""The paper's condition labels, in its order: the order of tables that have no `law`
+column (a protocol's own labels come after them, sorted)."""
 TORQUE_MEASURE = "mean_abs_guidance_torque"
-"""Only defined with guidance: compared between REF and TLC (paper: F(1, 46))."""
+"""Only defined with guidance: compared between the guided conditions (paper: REF and TLC,
+F(1, 46))."""
 DEFAULT_ALPHA = 0.05
 
 OMNIBUS_METHODS = ("paper_rank_anova", "rm_anova_ranks", "friedman", "lmm")
@@ -144,11 +148,44 @@ def _check_values(data: pd.DataFrame, dv: str, label: Sequence[str]) -> None:
         raise ValueError(f"{dv} has {len(bad)} missing or non-finite values (e.g. {where})")
 
 
+def condition_levels(data: pd.DataFrame, within: str = "condition") -> list:
+    """The conditions present in ``data``, in a fixed order.
+
+    With a `law` column: by law (man, ref, tlc), then by label (MAN, REF, TLC, TLC2 for a
+    protocol that adds TLC with other gains). Without: the paper's labels first, then the
+    others sorted.
+    """
+    present = list(pd.unique(data[within]))
+    if "law" in data.columns:
+        laws = condition_laws(data, within)
+        rank = {law: i for i, law in enumerate(LAWS)}
+        return sorted(present, key=lambda c: (rank.get(laws.get(c), len(rank)), str(c)))
+    order = [c for c in PAPER_CONDITIONS if c in present]
+    return order + sorted(c for c in present if c not in order)
+
+
+def condition_laws(data: pd.DataFrame, within: str = "condition") -> dict:
+    """Condition → law from the `law` column; ValueError if a condition has two laws."""
+    pairs = data[[within, "law"]].drop_duplicates()
+    doubled = pairs[within][pairs[within].duplicated()].tolist()
+    if doubled:
+        raise ValueError(f"condition(s) {doubled} have more than one law in the data")
+    return dict(zip(pairs[within], pairs["law"], strict=True))
+
+
+def guided_levels(data: pd.DataFrame, levels: Sequence, within: str = "condition") -> list:
+    """The ``levels`` whose law applies a guidance torque (the `law` column; without one,
+    every level but the paper's "MAN")."""
+    if "law" in data.columns:
+        laws = condition_laws(data, within)
+        return [c for c in levels if laws.get(c) in GUIDED_LAWS]
+    return [c for c in levels if c != "MAN"]
+
+
 def _levels(data: pd.DataFrame, factor: str, conditions: Sequence[str] | None) -> list:
     present = list(pd.unique(data[factor]))
     if conditions is None:
-        order = [c for c in CONDITIONS if c in present]
-        return order + sorted(c for c in present if c not in order)
+        return condition_levels(data, factor)
     missing = [c for c in conditions if c not in present]
     if missing:
         raise ValueError(f"condition(s) {missing} have no observations in column {factor!r}")
@@ -647,9 +684,16 @@ def mixed_model(
 # --- everything for a measures table ------------------------------------------------------
 
 
-def measure_conditions(measure: str) -> tuple[str, ...]:
-    """Conditions a measure is compared over: REF and TLC for the guidance torque."""
-    return ("REF", "TLC") if measure == TORQUE_MEASURE else CONDITIONS
+def measure_conditions(
+    measure: str,
+    data: pd.DataFrame,
+    conditions: Sequence[str] | None = None,
+    within: str = "condition",
+) -> list:
+    """Conditions a measure is compared over: ``conditions`` (default: every condition of
+    ``data``, `condition_levels`), only the guided ones for the guidance torque."""
+    levels = list(conditions) if conditions is not None else condition_levels(data, within)
+    return guided_levels(data, levels, within) if measure == TORQUE_MEASURE else levels
 
 
 def _complete_subjects(
@@ -660,11 +704,6 @@ def _complete_subjects(
     keep = [s for s, conds in counts.items() if set(levels) <= conds]
     dropped = sorted(set(data[subject]) - set(keep))
     return valid[valid[subject].isin(keep)], dropped
-
-
-def _drop_method(omnibus_rows: list[dict], pairwise_rows: list[dict], method: str) -> None:
-    omnibus_rows[:] = [r for r in omnibus_rows if r["method"] != method]
-    pairwise_rows[:] = [r for r in pairwise_rows if r["method"] != PAIRWISE_FOR[method]]
 
 
 def _not_testable(base: dict, method: str, error: Exception) -> dict:
@@ -678,6 +717,104 @@ def _not_testable(base: dict, method: str, error: Exception) -> dict:
     }
 
 
+def _paper_rank_anova(data, ranked, dv, within, subject, levels, alpha):
+    res = anova_oneway(ranked, dv, within, conditions=levels).iloc[0]
+    omnibus = {
+        "df1": res.df1,
+        "df2": res.df2,
+        "F": res.F,
+        "statistic_name": "F",
+        "statistic": res.F,
+        "p": res.p,
+        "effect_size_name": "partial_eta2",
+        "effect_size": res.np2,
+        "apa": apa_f(res.df1, res.df2, res.F, res.p),
+    }
+    tukey = tukey_hsd(ranked, dv, within, conditions=levels, alpha=alpha)
+    pairs = [
+        {
+            **row,
+            "statistic_name": "q",
+            "p_unc": np.nan,
+            "effect_size_name": "",
+            "effect_size": np.nan,
+        }
+        for row in tukey.to_dict("records")
+    ]
+    return omnibus, pairs
+
+
+def _rm_anova_ranks(data, ranked, dv, within, subject, levels, alpha):
+    res = rm_anova(ranked, dv, within, subject, conditions=levels).iloc[0]
+    omnibus = {
+        "df1": res.df1,
+        "df2": res.df2,
+        "F": res.F,
+        "statistic_name": "F",
+        "statistic": res.F,
+        "p": res.p,
+        "effect_size_name": "partial_eta2",
+        "effect_size": res.np2,
+        "epsilon": res.epsilon,
+        "p_corrected": res.p_gg,
+        "apa": apa_f(res.df1, res.df2, res.F, res.p),
+    }
+    paired = pairwise_paired(ranked, dv, within, subject, conditions=levels, test="t", alpha=alpha)
+    return omnibus, [{**row, "statistic_name": "t"} for row in paired.to_dict("records")]
+
+
+def _friedman(data, ranked, dv, within, subject, levels, alpha):
+    res = friedman(data, dv, within, subject, conditions=levels).iloc[0]
+    omnibus = {
+        "df1": res.df,
+        "df2": np.nan,
+        "F": np.nan,
+        "statistic_name": "chi2",
+        "statistic": res.chi2,
+        "p": res.p,
+        "effect_size_name": "kendall_w",
+        "effect_size": res.kendall_w,
+        "apa": apa_chi2(res.df, int(res.n_subjects), res.chi2, res.p)
+        + f", W = {res.kendall_w:.2f}",
+    }
+    paired = pairwise_paired(
+        data, dv, within, subject, conditions=levels, test="wilcoxon", alpha=alpha
+    )
+    return omnibus, [{**row, "statistic_name": "W"} for row in paired.to_dict("records")]
+
+
+def _lmm(data, ranked, dv, within, subject, levels, alpha):
+    omnibus, pairwise = mixed_model(data, dv, within, subject, conditions=levels, alpha=alpha)
+    res = omnibus.iloc[0]
+    row = {
+        "df1": res.df,
+        "df2": np.nan,
+        "F": np.nan,
+        "statistic_name": "chi2",
+        "statistic": res.chi2,
+        "p": res.p,
+        "effect_size_name": "",
+        "effect_size": np.nan,
+        "apa": f"Wald {apa_chi2(res.df, int(res.n_subjects), res.chi2, res.p)}",
+        "note": "" if res.converged else "optimizer did not converge (subject variance near zero?)",
+    }
+    pairs = [
+        {**pair, "statistic_name": "z", "df": np.nan, "effect_size_name": "", "effect_size": np.nan}
+        for pair in pairwise.to_dict("records")
+    ]
+    return row, pairs
+
+
+METHODS = {
+    "paper_rank_anova": _paper_rank_anova,
+    "rm_anova_ranks": _rm_anova_ranks,
+    "friedman": _friedman,
+    "lmm": _lmm,
+}
+"""Omnibus method → function(data, ranked, dv, within, subject, levels, alpha) returning
+its `anova.csv` fields and the rows of its pairwise method (`PAIRWISE_FOR`)."""
+
+
 def analyze_one(
     data: pd.DataFrame,
     dv: str,
@@ -688,149 +825,32 @@ def analyze_one(
     methods: Sequence[str] = OMNIBUS_METHODS,
     alpha: float = DEFAULT_ALPHA,
 ) -> tuple[list[dict], list[dict]]:
-    """All requested methods for one measure on one data subset (rows of the two files)."""
-    data = data[data[within].isin(conditions)]
-    levels = list(conditions)
-    omnibus_rows: list[dict] = []
-    pairwise_rows: list[dict] = []
-    n_subjects = data[subject].nunique()
-    base = {"conditions": ",".join(levels), "n_subjects": n_subjects, "n_obs": len(data)}
+    """All requested methods for one measure on one data subset (rows of the two files).
+
+    One loop over the method table `METHODS`; a method whose test is undefined on these
+    data (e.g. no variance) gives a "not testable" row instead of numbers.
+    """
     unknown = [m for m in methods if m not in OMNIBUS_METHODS]
     if unknown:
         raise ValueError(f"unknown method(s) {unknown}; choose from {OMNIBUS_METHODS}")
+    data = data[data[within].isin(conditions)]
+    levels = list(conditions)
+    base = {
+        "conditions": ",".join(levels),
+        "n_subjects": data[subject].nunique(),
+        "n_obs": len(data),
+    }
     ranked = data.assign(**{dv: rank_transform(data, dv)})
-
-    if "paper_rank_anova" in methods:
+    omnibus_rows: list[dict] = []
+    pairwise_rows: list[dict] = []
+    for method in (m for m in OMNIBUS_METHODS if m in methods):
         try:
-            res = anova_oneway(ranked, dv, within, conditions=levels).iloc[0]
-            omnibus_rows.append(
-                {
-                    **base,
-                    "method": "paper_rank_anova",
-                    "df1": res.df1,
-                    "df2": res.df2,
-                    "F": res.F,
-                    "statistic_name": "F",
-                    "statistic": res.F,
-                    "p": res.p,
-                    "effect_size_name": "partial_eta2",
-                    "effect_size": res.np2,
-                    "apa": apa_f(res.df1, res.df2, res.F, res.p),
-                }
-            )
-            tukey = tukey_hsd(ranked, dv, within, conditions=levels, alpha=alpha)
-            for row in tukey.to_dict("records"):
-                pairwise_rows.append(
-                    {
-                        **row,
-                        "method": "paper_tukey_hsd",
-                        "statistic_name": "q",
-                        "p_unc": np.nan,
-                        "effect_size_name": "",
-                        "effect_size": np.nan,
-                    }
-                )
+            omnibus, pairs = METHODS[method](data, ranked, dv, within, subject, levels, alpha)
         except UndefinedTestError as error:
-            _drop_method(omnibus_rows, pairwise_rows, "paper_rank_anova")
-            omnibus_rows.append(_not_testable(base, "paper_rank_anova", error))
-
-    if "rm_anova_ranks" in methods:
-        try:
-            res = rm_anova(ranked, dv, within, subject, conditions=levels).iloc[0]
-            omnibus_rows.append(
-                {
-                    **base,
-                    "method": "rm_anova_ranks",
-                    "df1": res.df1,
-                    "df2": res.df2,
-                    "F": res.F,
-                    "statistic_name": "F",
-                    "statistic": res.F,
-                    "p": res.p,
-                    "effect_size_name": "partial_eta2",
-                    "effect_size": res.np2,
-                    "epsilon": res.epsilon,
-                    "p_corrected": res.p_gg,
-                    "apa": apa_f(res.df1, res.df2, res.F, res.p),
-                }
-            )
-            paired = pairwise_paired(
-                ranked, dv, within, subject, conditions=levels, test="t", alpha=alpha
-            )
-            for row in paired.to_dict("records"):
-                pairwise_rows.append(
-                    {**row, "method": "paired_t_holm_ranks", "statistic_name": "t"}
-                )
-        except UndefinedTestError as error:
-            _drop_method(omnibus_rows, pairwise_rows, "rm_anova_ranks")
-            omnibus_rows.append(_not_testable(base, "rm_anova_ranks", error))
-
-    if "friedman" in methods:
-        try:
-            res = friedman(data, dv, within, subject, conditions=levels).iloc[0]
-            omnibus_rows.append(
-                {
-                    **base,
-                    "method": "friedman",
-                    "df1": res.df,
-                    "df2": np.nan,
-                    "F": np.nan,
-                    "statistic_name": "chi2",
-                    "statistic": res.chi2,
-                    "p": res.p,
-                    "effect_size_name": "kendall_w",
-                    "effect_size": res.kendall_w,
-                    "apa": apa_chi2(res.df, int(res.n_subjects), res.chi2, res.p)
-                    + f", W = {res.kendall_w:.2f}",
-                }
-            )
-            paired = pairwise_paired(
-                data, dv, within, subject, conditions=levels, test="wilcoxon", alpha=alpha
-            )
-            for row in paired.to_dict("records"):
-                pairwise_rows.append({**row, "method": "wilcoxon_holm", "statistic_name": "W"})
-        except UndefinedTestError as error:
-            _drop_method(omnibus_rows, pairwise_rows, "friedman")
-            omnibus_rows.append(_not_testable(base, "friedman", error))
-
-    if "lmm" in methods:
-        try:
-            omnibus, pairwise = mixed_model(
-                data, dv, within, subject, conditions=levels, alpha=alpha
-            )
-            res = omnibus.iloc[0]
-            omnibus_rows.append(
-                {
-                    **base,
-                    "method": "lmm",
-                    "df1": res.df,
-                    "df2": np.nan,
-                    "F": np.nan,
-                    "statistic_name": "chi2",
-                    "statistic": res.chi2,
-                    "p": res.p,
-                    "effect_size_name": "",
-                    "effect_size": np.nan,
-                    "apa": f"Wald {apa_chi2(res.df, int(res.n_subjects), res.chi2, res.p)}",
-                    "note": ""
-                    if res.converged
-                    else "optimizer did not converge (subject variance near zero?)",
-                }
-            )
-            for row in pairwise.to_dict("records"):
-                pairwise_rows.append(
-                    {
-                        **row,
-                        "method": "lmm_holm",
-                        "statistic_name": "z",
-                        "df": np.nan,
-                        "effect_size_name": "",
-                        "effect_size": np.nan,
-                    }
-                )
-        except UndefinedTestError as error:
-            _drop_method(omnibus_rows, pairwise_rows, "lmm")
-            omnibus_rows.append(_not_testable(base, "lmm", error))
+            omnibus_rows.append(_not_testable(base, method, error))
+            continue
+        omnibus_rows.append({**base, "method": method, **omnibus})
+        pairwise_rows.extend({**pair, "method": PAIRWISE_FOR[method]} for pair in pairs)
     for row in (*omnibus_rows, *pairwise_rows):
         row["measure"] = dv
     return omnibus_rows, pairwise_rows
@@ -848,6 +868,7 @@ def analyze_measures(
     drop_incomplete: bool = False,
     within: str = "condition",
     subject: str = "participant",
+    conditions: Sequence[str] | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Every statistic of a measures table, per measure, road width and section.
 
@@ -861,6 +882,9 @@ def analyze_measures(
     methods : omnibus methods (see `OMNIBUS_METHODS`); each brings its pairwise method.
     drop_incomplete : drop, per measure and subset, participants lacking a condition or
         with a NaN value, instead of raising `ValueError`.
+    conditions : the levels compared, in order (e.g. the protocol's conditions); default
+        every condition in the table (`condition_levels`). The guidance torque is compared
+        over the guided ones only (`measure_conditions`).
 
     Returns
     -------
@@ -903,7 +927,7 @@ def analyze_measures(
     pairwise_rows: list[dict] = []
     for (lane_width, section), subset in data.groupby(["lane_width", "section"], sort=True):
         for dv in dvs:
-            levels = [c for c in measure_conditions(dv)]
+            levels = measure_conditions(dv, data, conditions, within)
             chosen = subset
             if drop_incomplete:
                 chosen, _ = _complete_subjects(subset, dv, levels, subject, within)

@@ -56,9 +56,17 @@ PAPER_TABLE1 = {
 
 PAPER_SOURCE = "Oudshoorn et al. (2018)"
 TABLE1_COLUMNS = ("measure", "label", "source", "MAN", "REF", "TLC", "anova", "pairs_different")
-"""Columns of `table1`: `measure` (column name), `label` (with unit), `source` ("steerlab" or
-the paper), `MAN, REF, TLC` ("mean (SD)", "–" where undefined), `anova` (APA string),
-`pairs_different` ("MAN–REF, ..." or "–")."""
+"""Columns of `table1` for the paper's conditions: `measure` (column name), `label` (with
+unit), `source` ("steerlab" or the paper), one column per condition ("mean (SD)", "–" where
+undefined; a protocol's own conditions, e.g. `MAN, REF, TLC, TLC2`, see `table1_columns`),
+`anova` (APA string), `pairs_different` ("MAN–REF, ..." or "–")."""
+_FIXED_COLUMNS = ("measure", "label", "source", "anova", "pairs_different")
+
+
+def table1_columns(conditions) -> tuple[str, ...]:
+    """The columns of `table1` for these conditions (in their order)."""
+    return ("measure", "label", "source", *conditions, "anova", "pairs_different")
+
 
 DASH = "–"
 
@@ -81,6 +89,7 @@ def table1(
     dvs: Sequence[str] = PAPER_MEASURES,
     paper_values: bool = False,
     decimals: int = 3,
+    conditions: Sequence[str] | None = None,
 ) -> pd.DataFrame:
     """Table 1: mean (SD) per condition, the omnibus test and the pairs that differ.
 
@@ -91,13 +100,16 @@ def table1(
     lane_width, section : the subset tabulated (paper: the 3 m road, all sections).
     method : omnibus method shown; its pairwise method gives `pairs_different`.
     paper_values : add a row with the paper's values after each of the paper's measures
-        (only meaningful for the 3 m road, all sections).
+        (only meaningful for the 3 m road, all sections; "–" for conditions the paper
+        did not have).
+    conditions : the condition columns, in order (default: those of the measures table,
+        `backend.analysis.stats.condition_levels`).
 
     Returns
     -------
-    DataFrame with `TABLE1_COLUMNS`.
+    DataFrame with `table1_columns(conditions)` (`TABLE1_COLUMNS` for the paper's).
     """
-    from backend.analysis.stats import CONDITIONS, PAIRWISE_FOR, measure_conditions
+    from backend.analysis.stats import PAIRWISE_FOR, condition_levels, measure_conditions
 
     if method not in PAIRWISE_FOR:
         raise ValueError(f"unknown method {method!r}; choose from {sorted(PAIRWISE_FOR)}")
@@ -109,6 +121,7 @@ def table1(
         data = data[data["section"] == section]
     if data.empty:
         raise ValueError(f"no test trials for lane width {lane_width} m, section {section!r}")
+    levels = list(conditions) if conditions is not None else condition_levels(measures)
 
     def pick(frame: pd.DataFrame, dv: str, name: str) -> pd.DataFrame:
         return frame[
@@ -122,9 +135,9 @@ def table1(
     for dv in dvs:
         if dv not in data.columns:
             raise ValueError(f"measures table has no column {dv!r}")
-        compared = measure_conditions(dv)
+        compared = measure_conditions(dv, measures, levels)
         row = {"measure": dv, "label": MEASURE_LABELS.get(dv, dv), "source": "steerlab"}
-        for condition in CONDITIONS:
+        for condition in levels:
             values = data.loc[data["condition"] == condition, dv].to_numpy(dtype=float)
             row[condition] = _mean_sd(values, decimals) if condition in compared else DASH
         test = pick(anova, dv, method)
@@ -136,28 +149,26 @@ def table1(
         if paper_values and dv in PAPER_TABLE1:
             paper = PAPER_TABLE1[dv]
             paper_row = {"measure": dv, "label": row["label"], "source": PAPER_SOURCE}
-            for condition in CONDITIONS:
-                value = paper[condition]
+            for condition in levels:
+                value = paper.get(condition)
                 paper_row[condition] = DASH if value is None else f"{value[0]:.3f} ({value[1]:.3f})"
             paper_row["anova"] = paper["anova"]
             paper_row["pairs_different"] = paper["pairs"]
             rows.append(paper_row)
-    return pd.DataFrame(rows, columns=list(TABLE1_COLUMNS))
+    return pd.DataFrame(rows, columns=list(table1_columns(levels)))
 
 
 _HEADERS = {
     "label": "Measure",
     "source": "Source",
-    "MAN": "MAN",
-    "REF": "REF",
-    "TLC": "TLC",
     "anova": "ANOVA",
     "pairs_different": "Pairs different",
 }
 
 
 def _display(table: pd.DataFrame) -> pd.DataFrame:
-    columns = [c for c in _HEADERS if c in table.columns]
+    levels = [c for c in table.columns if c not in _FIXED_COLUMNS]
+    columns = [c for c in ("label", "source", *levels, "anova", "pairs_different")]
     if "source" in columns and (table["source"] == "steerlab").all():
         columns.remove("source")
     return table[columns].rename(columns=_HEADERS)

@@ -13,6 +13,7 @@ from backend.commands.sim import (
     setup_logging,
     torque_limits,
 )
+from controller.vocabulary import LAWS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,10 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_realtime_argument(parser)
     parser.add_argument(
         "--condition",
-        type=str.upper,
-        choices=["MAN", "REF", "TLC"],
+        dest="law",
+        type=str.lower,
+        choices=LAWS,
         metavar="man|ref|tlc",
-        help="fixed condition for bench use; default: follow the trial commands (MAN until one)",
+        help="fixed guidance law (default parameters) for bench use; default: the law of each "
+        "trial command's drive (man until one)",
     )
     parser.add_argument(
         "--motor", choices=["sim", "evdev"], default="sim", help="motor backend (default sim)"
@@ -93,9 +96,7 @@ def run(args: argparse.Namespace) -> int:
     limits = torque_limits(
         args, watchdog_timeout=args.watchdog_timeout, watchdog_ramp_rate=args.watchdog_ramp_rate
     )
-    options = ControllerOptions(
-        condition=args.condition, limits=limits, tick_period=args.tick_period
-    )
+    options = ControllerOptions(law=args.law, limits=limits, tick_period=args.tick_period)
     if args.motor == "sim":
         motor = make_motor("sim", lag_time_constant=args.motor_lag)
     else:

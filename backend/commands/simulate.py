@@ -3,14 +3,15 @@
 Runs the protocol (default the paper's, ``oudshoorn2018``) for N simulated participants
 "P01".."PNN": participant k gets the counterbalanced sequence the protocol's assignment
 rule gives (``protocols.counterbalance.assign_sequence``: k mod 12 for the paper), and a
-driver drawn from the cohort distributions of ``controller.driver`` with the seed. Every
-trial of every participant is stepped at 1 kHz, all together (vectorised across trials,
-split over ``--jobs`` processes), with the guidance computed by the same function the
-real-time controller calls. Writes into DIR:
+driver drawn from the cohort distributions of ``controller.driver`` with the seed. Each
+trial's drive (``Protocol.drive``: its condition's law and parameters, lane width, road,
+speed) is the value the rig would be sent. Every trial of every participant is stepped at
+1 kHz, all together (vectorised across trials, split over ``--jobs`` processes), with the
+guidance computed by the same function the real-time controller calls. Writes into DIR:
 
 - ``telemetry/<participant>_<index>_<condition>_<kind>_<width>m.parquet``: 100 Hz
   telemetry with the trial metadata inside (``controller.telemetry_io``);
-- ``trials.csv``: one row per trial (participant, condition, lane_width, kind, file,
+- ``trials.csv``: one row per trial (participant, condition, lane_width, kind, file, law,
   block, sequence, trial_index, position_in_block, seed);
 - ``drivers.csv``: each simulated participant's driver parameters;
 - ``measures.csv``: the measures table (``backend.analysis.measures.measures_table`` over
@@ -74,8 +75,13 @@ def trial_seed(seed: int, participant_index: int, trial_index: int) -> int:
     return int(sequence.generate_state(1)[0])
 
 
-def plan_study(n_participants: int, seed: int, protocol, road_name: str) -> list[SimulatedTrial]:
-    """Every trial of the study, participant by participant, in running order."""
+def plan_study(
+    n_participants: int, seed: int, protocol, road_name: str | None = None
+) -> list[SimulatedTrial]:
+    """Every trial of the study, participant by participant, in running order (``road_name``
+    replaces the protocol's road)."""
+    import dataclasses
+
     from controller.driver import draw_cohort
     from controller.simulation import TrialSpec
     from protocols.counterbalance import assign_sequence
@@ -90,14 +96,13 @@ def plan_study(n_participants: int, seed: int, protocol, road_name: str) -> list
         counts[sequence] += 1
         code = participant_code(k, n_participants)
         for trial in protocol.schedule(sequence):
+            drive = protocol.drive(
+                trial.condition, trial.kind, trial.lane_width, seed=trial_seed(seed, k, trial.index)
+            )
+            if road_name is not None:
+                drive = dataclasses.replace(drive, road=road_name)
             spec = TrialSpec(
-                participant=code,
-                condition=trial.condition,
-                lane_width=float(trial.lane_width),
-                kind=trial.kind,
-                seed=trial_seed(seed, k, trial.index),
-                road=road_name,
-                driver=drivers[k],
+                participant=code, drive=drive, condition=trial.condition, driver=drivers[k]
             )
             name = f"{code}_{trial.index:02d}_{trial.condition}_{trial.kind}_{trial.lane_width:g}m"
             plan.append(
@@ -118,18 +123,21 @@ def _metadata(item: SimulatedTrial, protocol_name: str, dt: float, version: str)
     from backend.core.environment import environment
 
     spec = item.spec
+    drive = spec.drive
     return {
         "participant": spec.participant,
         "condition": spec.condition,
-        "lane_width": spec.lane_width,
-        "kind": spec.kind,
+        "law": drive.law,
+        "lane_width": drive.lane_width,
+        "kind": drive.kind,
         "protocol": protocol_name,
-        "seed": spec.seed,
+        "seed": drive.seed,
         "vehicle_width": None,  # filled by the worker from the model
         "software_version": version,
         "environment": environment(),
         "source": "simulation",
-        "road": spec.road,
+        "road": drive.road,
+        "drive": drive.to_dict(),
         "dt": dt,
         "sequence": item.sequence,
         "trial_index": item.trial_index,
@@ -147,7 +155,7 @@ def _run_group(items, telemetry_dir, protocol_name, dt, version, report) -> list
     if not items:
         return []
     model = ModelParams()
-    road = load_road(items[0].spec.road)
+    road = load_road(items[0].spec.drive.road)
     frames = simulate_batch([it.spec for it in items], road, dt, report, model=model)
     rows = []
     for item, frame in zip(items, frames, strict=True):
@@ -271,7 +279,7 @@ def main(
         raise ValueError(f"--seed must be >= 0, got {seed}")
     study = load_protocol(protocol)
     road_name = road or study.trial.road
-    plan = plan_study(n_participants, seed, study, road_name)
+    plan = plan_study(n_participants, seed, study, road)
     jobs = jobs if jobs is not None else min(2, os.cpu_count() or 1)
     if jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {jobs}")
@@ -286,14 +294,15 @@ def main(
         {
             "participant": [it.participant for it in plan],
             "condition": [it.spec.condition for it in plan],
-            "lane_width": [it.spec.lane_width for it in plan],
-            "kind": [it.spec.kind for it in plan],
+            "lane_width": [it.spec.drive.lane_width for it in plan],
+            "kind": [it.spec.drive.kind for it in plan],
             "file": [it.file for it in plan],
+            "law": [it.spec.drive.law for it in plan],
             "block": [it.block for it in plan],
             "sequence": [it.sequence for it in plan],
             "trial_index": [it.trial_index for it in plan],
             "position_in_block": [it.position_in_block for it in plan],
-            "seed": [it.spec.seed for it in plan],
+            "seed": [it.spec.drive.seed for it in plan],
         }
     )
     trials.to_csv(out_dir / "trials.csv", index=False)
@@ -315,6 +324,7 @@ def main(
         "seed": seed,
         "protocol": study.name,
         "road": road_name,
+        "speed": study.trial.speed,
         "dt": dt,
         "window": [10.0, 150.0],
         "tlc_cap": tlc_cap,

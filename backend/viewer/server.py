@@ -628,15 +628,15 @@ class ViewerServer:
         if command.action != "start":
             return
         self._trail.clear()
-        if command.road and command.road != self.road.name:
+        drive = command.drive
+        if drive.road != self.road.name:
             from controller.road import load_road
 
             try:
-                self.road = load_road(command.road)
+                self.road = load_road(drive.road)
             except ValueError as error:
-                log.warning("cannot draw road %r: %s", command.road, error)
-        if command.lane_width:
-            self.lane_width = float(command.lane_width)
+                log.warning("cannot draw road %r: %s", drive.road, error)
+        self.lane_width = drive.lane_width
         self._build_road()
 
     # -- the timer -------------------------------------------------------------------------

@@ -21,21 +21,23 @@ from backend.viewer import ViewerOptions, start_viewer
 
 def simulated_trial(folder: Path) -> Path:
     """Simulate one TLC trial on the road ``test_short`` and write its telemetry."""
+    from controller.drive import DriveSpec
     from controller.road import load_road
     from controller.simulation import TrialSpec, simulate_batch
     from controller.telemetry_io import write_telemetry
 
-    spec = TrialSpec(
-        participant="P01", condition="TLC", lane_width=3.0, kind="test", seed=1, road="test_short"
-    )
-    (frame,) = simulate_batch([spec], load_road(spec.road))
+    drive = DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=1, road="test_short")
+    spec = TrialSpec(participant="P01", drive=drive, condition="TLC")
+    (frame,) = simulate_batch([spec], load_road(drive.road))
     metadata = {
         "participant": spec.participant,
         "condition": spec.condition,
-        "lane_width": spec.lane_width,
-        "kind": spec.kind,
-        "road": spec.road,
-        "seed": spec.seed,
+        "law": drive.law,
+        "lane_width": drive.lane_width,
+        "kind": drive.kind,
+        "road": drive.road,
+        "seed": drive.seed,
+        "drive": drive.to_dict(),
     }
     return write_telemetry(folder / "P01_TLC_test_3m.parquet", frame, metadata)
 

@@ -14,6 +14,7 @@ from server_harness import free_port
 
 from backend.core.config import ZenohSettings
 from backend.recorder import Recorder
+from controller.drive import DriveSpec
 from controller.messages import Telemetry, TrialCommand
 from controller.telemetry_io import TELEMETRY_COLUMNS, read_telemetry
 
@@ -138,9 +139,7 @@ def test_rig_link_commands_and_follows_a_zenoh_rig_process(tmp_path: Path) -> No
                 TrialCommand(
                     action="start",
                     trial_id="T1",
-                    condition="REF",
-                    lane_width=3.0,
-                    kind="test",
+                    drive=DriveSpec(law="ref", lane_width=3.0, kind="test"),
                     duration=1.2,
                 )
             )

@@ -7,9 +7,10 @@ from pathlib import Path
 
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
+from alembic.script import ScriptDirectory
 from sqlalchemy import inspect, text
 
-from backend.db import Base, make_engine, upgrade_database
+from backend.db import Base, alembic_config, make_engine, upgrade_database
 from backend.sessions import session_steps
 from protocols import load_protocol
 
@@ -22,7 +23,8 @@ def test_migrations_build_the_models_schema(tmp_path: Path) -> None:
         context = MigrationContext.configure(connection, opts={"compare_type": True})
         assert compare_metadata(context, Base.metadata) == []
         revision = connection.execute(text("SELECT version_num FROM alembic_version")).scalar()
-    assert revision == "0001"
+    head = ScriptDirectory.from_config(alembic_config(str(engine.url))).get_current_head()
+    assert revision == head == "0002"
     assert set(inspect(engine).get_table_names()) >= {
         "experimenters",
         "studies",

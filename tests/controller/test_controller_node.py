@@ -11,7 +11,8 @@ import zenoh
 
 from backend.core.config import ZenohSettings
 from controller.controller_node import ControllerCore, ControllerOptions, main
-from controller.guidance import guidance_torque
+from controller.drive import DriveSpec
+from controller.guidance import TlcGuidanceParams, guidance_torque
 from controller.messages import (
     GuidanceCommand,
     GuidanceFlags,
@@ -48,15 +49,15 @@ def state(seq: int, **changes) -> bytes:
     return VehicleState(seq=seq, t=seq * DT, **{**STATE, **changes}).to_bytes()
 
 
-def core_for(condition=None, **limits) -> ControllerCore:
-    options = ControllerOptions(condition=condition, limits=SafetyLimits(**limits))
+def core_for(law=None, **limits) -> ControllerCore:
+    options = ControllerOptions(law=law, limits=SafetyLimits(**limits))
     return ControllerCore(options, SimMotor(), start=0.0)
 
 
-def expected_law(condition: str) -> float:
+def expected_law(law: str, **tlc_parameters) -> float:
     return float(
         guidance_torque(
-            condition,
+            law,
             STATE["lateral_offset"],
             STATE["heading_error"],
             STATE["speed"],
@@ -64,33 +65,39 @@ def expected_law(condition: str) -> float:
             STATE["road_curvature"],
             STATE["lane_width"],
             1.8,
+            tlc_params=TlcGuidanceParams(**tlc_parameters),
         )
     )
 
 
-@pytest.mark.parametrize("condition", ["MAN", "REF", "TLC"])
-def test_answers_converge_to_the_law(condition):
-    core = core_for(condition, max_torque_rate=1000.0)
+def start_command(law: str, lane_width: float = 3.0, **parameters) -> bytes:
+    drive = DriveSpec(law=law, lane_width=lane_width, kind="test", parameters=parameters)
+    return TrialCommand("start", trial_id="t1", drive=drive).to_bytes()
+
+
+@pytest.mark.parametrize("law", ["man", "ref", "tlc"])
+def test_answers_converge_to_the_law(law):
+    core = core_for(law, max_torque_rate=1000.0)
     answers = [core.handle_state(state(k), k * DT) for k in range(50)]
     assert [a.seq for a in answers] == list(range(50))
     assert answers[-1].t == pytest.approx(49 * DT)
-    assert answers[-1].condition == condition
-    assert answers[-1].torque == pytest.approx(expected_law(condition), abs=1e-12)
-    if condition == "MAN":
+    assert answers[-1].law == law
+    assert answers[-1].torque == pytest.approx(expected_law(law), abs=1e-12)
+    if law == "man":
         assert all(a.torque == 0.0 for a in answers)
     else:
         assert answers[-1].torque < 0.0  # left of centre → rightward correction
 
 
 def test_saturation_is_applied_to_the_law():
-    core = core_for("TLC", max_torque=0.05, max_torque_rate=1000.0)
+    core = core_for("tlc", max_torque=0.05, max_torque_rate=1000.0)
     answers = [core.handle_state(state(k), k * DT) for k in range(20)]
-    assert answers[-1].torque == pytest.approx(math.copysign(0.05, expected_law("TLC")))
+    assert answers[-1].torque == pytest.approx(math.copysign(0.05, expected_law("tlc")))
     assert answers[-1].flags & GuidanceFlags.SATURATED
 
 
 def test_malformed_and_non_finite_states_are_counted_not_fatal():
-    core = core_for("TLC", max_torque_rate=1000.0)
+    core = core_for("tlc", max_torque_rate=1000.0)
     for k in range(10):
         core.handle_state(state(k), k * DT)
     assert core.handle_state(b"\x01\x01garbage", 10 * DT) is None
@@ -103,12 +110,12 @@ def test_malformed_and_non_finite_states_are_counted_not_fatal():
     assert core.malformed == 2 and core.safety.invalid_inputs == 2
 
 
-def test_trial_commands_set_condition_and_estop():
+def test_trial_commands_set_law_and_estop():
     core = core_for(None, max_torque_rate=1000.0)
-    assert core.condition == "MAN"
-    start = TrialCommand("start", trial_id="t1", condition="REF", lane_width=3.0, kind="test")
-    assert core.handle_trial_command(start.to_bytes(), 0.0) is None
-    assert core.condition == "REF"
+    assert core.law == "man"
+    start = start_command("ref")
+    assert core.handle_trial_command(start, 0.0) is None
+    assert core.law == "ref"
     for k in range(10):
         core.handle_state(state(k), k * DT)
     stop = core.handle_trial_command(TrialCommand("estop").to_bytes(), 10 * DT)
@@ -116,15 +123,42 @@ def test_trial_commands_set_condition_and_estop():
     assert core.handle_state(state(10), 11 * DT).torque == 0.0
     core.handle_trial_command(TrialCommand("reset").to_bytes(), 12 * DT)
     answers = [core.handle_state(state(k), k * DT) for k in range(13, 20)]
-    assert answers[-1].torque == pytest.approx(expected_law("REF"))
+    assert answers[-1].torque == pytest.approx(expected_law("ref"))
     assert core.handle_trial_command(b"{not json", 0.0) is None and core.malformed == 1
-    fixed = core_for("TLC")
-    fixed.handle_trial_command(start.to_bytes(), 0.0)
-    assert fixed.condition == "TLC"  # --condition overrides the trial command
+    fixed = core_for("tlc")
+    fixed.handle_trial_command(start, 0.0)
+    assert fixed.law == "tlc"  # --condition overrides the trial command
+
+
+def test_the_drive_s_parameters_are_the_law_s():
+    core = core_for(None, max_torque_rate=1000.0)
+    core.handle_trial_command(start_command("tlc", gain=0.6), 0.0)
+    answers = [core.handle_state(state(k), k * DT) for k in range(50)]
+    doubled = expected_law("tlc", gain=0.6)
+    assert answers[-1].torque == pytest.approx(doubled, abs=1e-12)
+    assert doubled == pytest.approx(2.0 * expected_law("tlc"))
+    assert answers[-1].law == "tlc"
+
+
+def test_a_state_whose_width_is_not_the_command_s_is_refused_loudly(caplog):
+    core = core_for(None, max_torque_rate=1000.0)
+    core.handle_trial_command(start_command("tlc", lane_width=5.0), 0.0)
+    with caplog.at_level("WARNING", logger="steerlab.controller"):
+        answers = [core.handle_state(state(k), k * DT) for k in range(10)]  # 3 m states
+    assert all(a.torque == 0.0 for a in answers)
+    assert all(a.flags & GuidanceFlags.WIDTH_MISMATCH for a in answers)
+    assert core.width_mismatches == 10
+    assert core.health(10 * DT).values["width_mismatches"] == 10
+    assert "lane width 3.000 m is not the trial's 5.000 m" in caplog.text
+    # the same states on the width the command names are answered with the law
+    core.handle_trial_command(start_command("tlc", lane_width=3.0), 0.0)
+    answers = [core.handle_state(state(k), k * DT) for k in range(10, 60)]
+    assert answers[-1].torque == pytest.approx(expected_law("tlc"), abs=1e-12)
+    assert not answers[-1].flags & GuidanceFlags.WIDTH_MISMATCH
 
 
 def test_watchdog_ramps_to_zero_and_health_reports_it():
-    core = core_for("TLC", max_torque_rate=1000.0, watchdog_ramp_rate=30.0)
+    core = core_for("tlc", max_torque_rate=1000.0, watchdog_ramp_rate=30.0)
     for k in range(20):
         core.handle_state(state(k), k * DT)
     held = core.safety.output
@@ -148,15 +182,15 @@ def test_watchdog_ramps_to_zero_and_health_reports_it():
 
 
 def test_dropped_states_are_counted_from_seq_gaps():
-    core = core_for("MAN")
+    core = core_for("man")
     for k in (0, 1, 2, 5, 6, 10):
         core.handle_state(state(k), k * DT)
     assert core.dropped_states == 2 + 3
 
 
 def test_options_validation():
-    with pytest.raises(ValueError, match="condition"):
-        ControllerOptions(condition="AUTO")
+    with pytest.raises(ValueError, match="law"):
+        ControllerOptions(law="AUTO")
     with pytest.raises(ValueError, match="tick_period"):
         ControllerOptions(tick_period=0.0)
 
@@ -177,7 +211,7 @@ def test_node_over_zenoh_answers_survives_garbage_and_zeroes_on_stop():
     rig = "testrig-ctl"
     stop = threading.Event()
     node_config = make_config(ZenohSettings(listen=[ENDPOINT], connect=[]))
-    options = ControllerOptions(condition="TLC", health_period=0.2)
+    options = ControllerOptions(law="tlc", health_period=0.2)
     node = threading.Thread(
         target=main,
         args=(node_config, rig),
@@ -214,7 +248,7 @@ def test_node_over_zenoh_answers_survives_garbage_and_zeroes_on_stop():
             # loaded machine fills its queues: allow 1 %).
             assert len(answered & set(range(1, 201))) >= 198
             last = max((a for a in answers if a.seq == 200), key=lambda a: a.torque)
-            assert last.torque == pytest.approx(expected_law("TLC"))
+            assert last.torque == pytest.approx(expected_law("tlc"))
             # The watchdog ramps to zero once states stop.
             assert wait_for(lambda: answers[-1].torque == 0.0 and answers[-1].flags & 4)
             assert wait_for(lambda: any(h.values["malformed"] == 4 for h in health))
@@ -270,7 +304,7 @@ def test_node_with_evdev_wheel_publishes_wheel_state_and_drives_the_effect():
     node = threading.Thread(
         target=main,
         args=(make_config(ZenohSettings(listen=[endpoint], connect=[])), rig),
-        kwargs=dict(motor=wheel, options=ControllerOptions(condition="REF"), stop=stop),
+        kwargs=dict(motor=wheel, options=ControllerOptions(law="ref"), stop=stop),
         daemon=True,
     )
     node.start()
@@ -294,7 +328,7 @@ def test_node_with_evdev_wheel_publishes_wheel_state_and_drives_the_effect():
                 publisher.put(state(k))
                 time.sleep(DT)
             assert wait_for(lambda: any(a.seq == 99 for a in answers))
-            law = expected_law("REF")
+            law = expected_law("ref")
             levels = [level for effect_id, level in device.uploads if effect_id == wheel.effect_id]
             assert min(levels) == pytest.approx(round(law / 2.0 * LEVEL_MAX), abs=2)
             stop.set()

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from controller.drive import DriveSpec
 from controller.messages import (
-    CONDITIONS,
     GuidanceCommand,
     GuidanceFlags,
     Health,
@@ -24,6 +24,7 @@ from controller.messages import (
     VehicleState,
     WheelState,
 )
+from controller.vocabulary import LAWS
 
 any_double = st.floats(allow_nan=True, allow_infinity=True, width=64)
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
@@ -55,22 +56,30 @@ def test_vehicle_state_layout_matches_independent_struct():
     assert state.path_curvature == pytest.approx(0.01 / 36.1)
 
 
-@given(seq, finite, any_double, st.sampled_from(CONDITIONS), st.integers(0, 31))
-def test_guidance_command_round_trip(s, t, torque, condition, flags):
-    command = GuidanceCommand(s, t, torque, condition, flags)
+@given(seq, finite, any_double, st.sampled_from(LAWS), st.integers(0, 127))
+def test_guidance_command_round_trip(s, t, torque, law, flags):
+    command = GuidanceCommand(s, t, torque, law, flags)
     back = GuidanceCommand.from_bytes(command.to_bytes())
-    assert (back.seq, back.t, back.condition, back.flags) == (s, t, condition, flags)
+    assert (back.seq, back.t, back.law, back.flags) == (s, t, law, flags)
     assert same_float(back.torque, torque)
 
 
-def test_guidance_flags_and_condition_case():
-    command = GuidanceCommand(1, 0.0, 0.0, "tlc", GuidanceFlags.SATURATED | GuidanceFlags.ESTOP)
-    assert command.condition == "TLC"
+def test_guidance_flags_and_law_case():
+    command = GuidanceCommand(1, 0.0, 0.0, "TLC", GuidanceFlags.SATURATED | GuidanceFlags.ESTOP)
+    assert command.law == "tlc"
     assert command.guidance_flags == GuidanceFlags.SATURATED | GuidanceFlags.ESTOP
-    with pytest.raises(ValueError, match="condition"):
-        GuidanceCommand(1, 0.0, 0.0, "XYZ")
+    with pytest.raises(ValueError, match="law"):
+        GuidanceCommand(1, 0.0, 0.0, "TLC2")  # a condition label is not a law
     with pytest.raises(ValueError, match="bits"):
-        GuidanceCommand(1, 0.0, 0.0, "MAN", 1 << 10)
+        GuidanceCommand(1, 0.0, 0.0, "man", 1 << 10)
+
+
+def test_guidance_command_layout_v2():
+    command = GuidanceCommand(3, 0.25, -1.5, "ref", GuidanceFlags.WIDTH_MISMATCH)
+    expected = struct.pack("<BBQddBH", 2, 2, 3, 0.25, -1.5, LAWS.index("ref"), 64)
+    assert command.to_bytes() == expected
+    with pytest.raises(MessageError, match="version"):
+        GuidanceCommand.from_bytes(struct.pack("<BBQddBH", 2, 1, 3, 0.25, -1.5, 1, 0))
 
 
 @given(seq, finite, any_double, any_double)
@@ -165,16 +174,22 @@ def test_not_bytes_is_rejected():
         VehicleState.from_bytes(82)
 
 
+drives = st.builds(
+    DriveSpec,
+    law=st.sampled_from(["man", "ref", "tlc"]),
+    lane_width=st.floats(0.5, 10.0),
+    kind=st.sampled_from(["training", "test"]),
+    road=st.from_regex(r"[a-z0-9_-]{1,20}", fullmatch=True),
+    speed=st.floats(1.0, 60.0),
+    seed=st.integers(0, 2**63 - 1),
+    run_token=st.text(max_size=32),
+)
 start = st.builds(
     TrialCommand,
     action=st.just("start"),
     trial_id=st.none() | st.text(max_size=10),
     participant=st.none() | st.text(max_size=10),
-    condition=st.sampled_from(CONDITIONS),
-    lane_width=st.floats(0.5, 10.0),
-    kind=st.sampled_from(["training", "test"]),
-    road=st.from_regex(r"[a-z0-9_-]{1,20}", fullmatch=True),
-    seed=st.integers(0, 2**63 - 1),
+    drive=drives,
     duration=st.none() | st.floats(0.1, 1000.0),
 )
 
@@ -186,22 +201,58 @@ def test_trial_command_round_trip(command):
 
 def test_trial_command_is_plain_json():
     obj = json.loads(TrialCommand("estop").to_bytes())
-    assert obj["type"] == "TrialCommand" and obj["v"] == 1 and obj["action"] == "estop"
+    assert obj["type"] == "TrialCommand" and obj["v"] == 2 and obj["action"] == "estop"
+
+
+def test_trial_command_carries_the_whole_drive():
+    drive = DriveSpec(
+        law="tlc",
+        lane_width=3.0,
+        kind="test",
+        speed=100 / 3.6,
+        seed=5,
+        parameters={"gain": 0.6},
+        run_token="abc",
+    )
+    command = TrialCommand("start", trial_id="T1", drive=drive)
+    obj = json.loads(command.to_bytes())
+    assert obj["drive"] == {
+        "law": "tlc",
+        "lane_width": 3.0,
+        "kind": "test",
+        "road": "oudshoorn2018",
+        "speed": 100 / 3.6,
+        "seed": 5,
+        "parameters": {"gain": 0.6},
+        "run_token": "abc",
+    }
+    back = TrialCommand.from_bytes(command.to_bytes())
+    assert back.drive == drive and back.run_token == "abc"
+    assert back.drive.tlc_params.gain == 0.6
 
 
 def test_trial_command_validation():
-    with pytest.raises(ValueError, match="needs"):
-        TrialCommand("start", condition="TLC")
+    with pytest.raises(ValueError, match="needs a drive"):
+        TrialCommand("start")
     with pytest.raises(ValueError, match="action"):
         TrialCommand("launch")
     with pytest.raises(ValueError, match="lane_width"):
-        TrialCommand("start", condition="TLC", lane_width=-3.0, kind="test")
-    payload = json.dumps({"type": "TrialCommand", "v": 1, "action": "start"}).encode()
+        TrialCommand("start", drive={"law": "tlc", "lane_width": -3.0, "kind": "test"})
+    with pytest.raises(ValueError, match="law"):
+        TrialCommand("start", drive={"law": "TLC2", "lane_width": 3.0, "kind": "test"})
+    with pytest.raises(ValueError, match="no parameter 'K_cbg'"):
+        DriveSpec(law="tlc", lane_width=3.0, kind="test", parameters={"K_cbg": 0.6})
+    with pytest.raises(ValueError, match="no parameter"):
+        DriveSpec(law="man", lane_width=3.0, kind="test", parameters={"gain": 1.0})
+    payload = json.dumps({"type": "TrialCommand", "v": 2, "action": "start"}).encode()
     with pytest.raises(MessageError, match="needs"):
         TrialCommand.from_bytes(payload)
-    wrong = json.dumps({"type": "TrialCommand", "v": 2, "action": "stop"}).encode()
+    bad_drive = {"type": "TrialCommand", "v": 2, "action": "start", "drive": {"law": "tlc"}}
+    with pytest.raises(MessageError, match="lacks"):
+        TrialCommand.from_bytes(json.dumps(bad_drive).encode())
+    old = json.dumps({"type": "TrialCommand", "v": 1, "action": "stop"}).encode()
     with pytest.raises(MessageError, match="version"):
-        TrialCommand.from_bytes(wrong)
+        TrialCommand.from_bytes(old)
 
 
 @given(
@@ -246,5 +297,5 @@ def test_trial_status_unguided_time_is_optional_and_checked():
 @pytest.mark.parametrize("road", ["/etc/passwd.yaml", "../x", "a.yaml", "", "A", "x" * 65])
 def test_trial_command_names_a_road_never_a_path_and_never_echoes_it(road):
     with pytest.raises(ValueError, match="road name") as error:
-        TrialCommand("start", condition="MAN", lane_width=3.0, kind="test", road=road)
+        TrialCommand("start", drive={"law": "man", "lane_width": 3.0, "kind": "test", "road": road})
     assert not road or road not in str(error.value)

@@ -20,6 +20,7 @@ import pytest
 import zenoh
 
 from backend.core.config import ZenohSettings
+from controller.drive import DriveSpec
 from controller.messages import (
     GuidanceCommand,
     GuidanceFlags,
@@ -112,15 +113,12 @@ class Listener:
             return [c for t, c in self.torques if t >= since]
 
 
-def start(session: zenoh.Session, trial_id: str, condition: str, duration: float) -> None:
+def start(session: zenoh.Session, trial_id: str, law: str, duration: float) -> None:
     command = TrialCommand(
         "start",
         trial_id=trial_id,
         participant="P99",
-        condition=condition,
-        lane_width=3.0,
-        kind="test",
-        seed=3,
+        drive=DriveSpec(law=law, lane_width=3.0, kind="test", seed=3),
         duration=duration,
     )
     session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())
@@ -140,11 +138,11 @@ def test_rig_runs_trials_survives_garbage_and_watchdog_zeroes_on_sim_kill():
                 "both nodes report health"
             )
 
-            # 1. One shortened trial per condition: torques answer every state.
-            for condition in ("MAN", "REF", "TLC"):
-                trial_id = f"trial-{condition}"
+            # 1. One shortened trial per law: torques answer every state.
+            for law in ("man", "ref", "tlc"):
+                trial_id = f"trial-{law}"
                 since = time.monotonic()
-                start(session, trial_id, condition, duration=1.5)
+                start(session, trial_id, law, duration=1.5)
                 assert wait_for(lambda t=trial_id: listener.final_status(t) is not None, 20)
                 final = listener.final_status(trial_id)
                 assert final.state == "finished" and final.t == pytest.approx(1.5, abs=2e-3)
@@ -152,14 +150,14 @@ def test_rig_runs_trials_survives_garbage_and_watchdog_zeroes_on_sim_kill():
                 answers = [
                     c
                     for c in listener.torques_since(since)
-                    if not c.flags & GuidanceFlags.WATCHDOG and c.condition == condition
+                    if not c.flags & GuidanceFlags.WATCHDOG and c.law == law
                 ]
-                assert len(answers) > 750, f"{condition}: answers arrive (1501 states)"
+                assert len(answers) > 750, f"{law}: answers arrive (1501 states)"
                 torques = [abs(c.torque) for c in answers]
-                if condition == "MAN":
+                if law == "man":
                     assert max(torques) == 0.0
                 else:
-                    assert max(torques) > 1e-3, f"{condition}: guidance acts"
+                    assert max(torques) > 1e-3, f"{law}: guidance acts"
 
             # 2. A burst of malformed messages during a trial does not stop the controller.
             since = time.monotonic()

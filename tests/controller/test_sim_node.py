@@ -6,8 +6,10 @@ import math
 
 import pytest
 
+from controller.drive import DriveSpec
 from controller.messages import (
     GuidanceCommand,
+    GuidanceFlags,
     Telemetry,
     TrialCommand,
     TrialStatus,
@@ -23,15 +25,12 @@ from controller.telemetry_io import TELEMETRY_COLUMNS
 DT = 0.001
 
 
-def start_command(duration=0.05, condition="TLC", trial_id="T1") -> TrialCommand:
+def start_command(duration=0.05, law="tlc", trial_id="T1", **drive) -> TrialCommand:
     return TrialCommand(
         "start",
         trial_id=trial_id,
         participant="P01",
-        condition=condition,
-        lane_width=3.0,
-        kind="test",
-        seed=7,
+        drive=DriveSpec(**{"law": law, "lane_width": 3.0, "kind": "test", "seed": 7, **drive}),
         duration=duration,
     )
 
@@ -72,11 +71,12 @@ def test_trial_runs_to_its_duration_and_flushes_telemetry():
 def test_same_physics_as_a_trial_run_fed_the_same_torques():
     core = started(duration=0.2)
     core.first_messages()
-    reference = TrialRun(TrialSpec("P01", "TLC", 3.0, "test", 7), load_road("oudshoorn2018"), dt=DT)
+    drive = DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=7)
+    reference = TrialRun(TrialSpec("P01", drive), load_road("oudshoorn2018"), dt=DT)
     for k in range(200):
         torque = 0.3 * math.sin(k / 10.0)  # within the torque and rate limits
         state = core.vehicle_state()
-        core.handle_torque(GuidanceCommand(state.seq, state.t, torque, "TLC").to_bytes())
+        core.handle_torque(GuidanceCommand(state.seq, state.t, torque, "tlc").to_bytes())
         core.step(k * DT)
         reference.step(torque)
         if not core.running:
@@ -91,16 +91,16 @@ def test_stale_and_future_torques_are_not_applied():
     for k in range(30):
         core.step(k * DT)
     state = core.vehicle_state()
-    old = GuidanceCommand(state.seq - 25, state.t - 0.025, 1.0, "REF")  # 25 ms old
+    old = GuidanceCommand(state.seq - 25, state.t - 0.025, 1.0, "tlc")  # 25 ms old
     core.handle_torque(old.to_bytes())
     core.step(0.0)
     assert core.trial.run.state.guidance_torque == 0.0
-    future = GuidanceCommand(state.seq + 5, state.t + 0.005, 1.0, "REF")
+    future = GuidanceCommand(state.seq + 5, state.t + 0.005, 1.0, "tlc")
     core.handle_torque(future.to_bytes())
     core.step(0.0)
     assert core.trial.run.state.guidance_torque == 0.0
     state = core.vehicle_state()
-    held = GuidanceCommand(state.seq, state.t, 0.1, "REF")  # reachable in one step
+    held = GuidanceCommand(state.seq, state.t, 0.1, "tlc")  # reachable in one step
     core.handle_torque(held.to_bytes())
     for _ in range(21):  # zero-order hold while the answered state is <= 20 ms old
         core.step(0.0)
@@ -118,7 +118,7 @@ def test_no_torque_message_puts_more_than_the_limits_on_the_wheel():
     for k in range(300):
         state = core.vehicle_state()
         demand = 25.0 if k < 150 else -25.0  # the attack, then a sign flip
-        core.handle_torque(GuidanceCommand(state.seq, state.t, demand, "TLC").to_bytes())
+        core.handle_torque(GuidanceCommand(state.seq, state.t, demand, "tlc").to_bytes())
         core.step(k * DT)
         if not core.running:
             break
@@ -160,9 +160,7 @@ def test_malformed_inputs_are_counted():
 
 def test_bad_start_reports_error():
     core = SimCore(SimOptions())
-    bad_road = TrialCommand(
-        "start", trial_id="T9", condition="MAN", lane_width=3.0, kind="test", road="no_such_road"
-    )
+    bad_road = start_command(trial_id="T9", law="man", road="no_such_road")
     [status] = core.handle_command(bad_road, 0.0)
     assert status.state == "error" and status.trial_id == "T9" and not core.running
     assert "no such road" in status.message and "no_such_road" not in status.message
@@ -209,7 +207,7 @@ def test_final_status_reports_the_time_without_guidance():
     while core.running:
         if steps < 20:
             state = of_type(messages, VehicleState)[-1]
-            core.handle_torque(GuidanceCommand(state.seq, state.t, 0.1, "TLC", 0).to_bytes())
+            core.handle_torque(GuidanceCommand(state.seq, state.t, 0.1, "tlc", 0).to_bytes())
         messages += core.step(steps * DT)
         steps += 1
     final = of_type(messages, TrialStatus)[-1]
@@ -235,7 +233,7 @@ def test_rows_carry_the_safety_flags_of_the_torques_they_applied():
         else:
             flags = None
         if flags is not None:
-            core.handle_torque(GuidanceCommand(state.seq, state.t, torque, "TLC", flags).to_bytes())
+            core.handle_torque(GuidanceCommand(state.seq, state.t, torque, "tlc", flags).to_bytes())
         messages += core.step(steps * DT)
         steps += 1
     rows = [r for b in of_type(messages, Telemetry) for r in b.records()]
@@ -248,3 +246,37 @@ def test_rows_carry_the_safety_flags_of_the_torques_they_applied():
     # the last e-stopped answer is held (fresh) for 20 more steps, then it is stale
     assert final.forced_zero_time == pytest.approx((30 + 20) * DT, abs=2 * DT)
     assert final.unguided_time == pytest.approx((100 - 60 - 20) * DT, abs=2 * DT)
+
+
+def test_a_torque_of_another_law_is_not_applied():
+    core = started(duration=1.0)
+    core.first_messages()
+    state = core.vehicle_state()
+    core.handle_torque(GuidanceCommand(state.seq, state.t, 0.1, "ref").to_bytes())
+    core.step(0.0)
+    assert core.trial.run.state.guidance_torque == 0.0
+    assert core.wrong_law_steps == 1 and core.trial.unguided_steps == 1
+    state = core.vehicle_state()
+    core.handle_torque(GuidanceCommand(state.seq, state.t, 0.1, "tlc").to_bytes())
+    core.step(0.0)
+    assert core.trial.run.state.guidance_torque == 0.1
+
+
+def test_a_controller_refusing_the_width_ends_the_trial_as_an_error():
+    core = started(duration=1.0)
+    core.first_messages()
+    state = core.vehicle_state()
+    refusal = GuidanceCommand(state.seq, state.t, 0.0, "tlc", GuidanceFlags.WIDTH_MISMATCH)
+    core.handle_torque(refusal.to_bytes())
+    out = core.step(0.0)
+    final = of_type(out, TrialStatus)[-1]
+    assert final.state == "error" and "lane width" in final.message and not core.running
+
+
+def test_the_drive_s_speed_is_driven():
+    coarse = SimOptions(rate=100.0, telemetry_rate=100.0)  # 30 s in 3000 steps
+    core = started(coarse, duration=40.0, law="man", speed=100 / 3.6)
+    core.first_messages()
+    for k in range(3000):
+        core.step(k * 0.01)
+    assert core.vehicle_state().speed == pytest.approx(100 / 3.6, rel=1e-3)

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from controller.drive import DriveSpec
 from controller.driver import DriverParams, draw_cohort
 from controller.guidance import guidance_torque
 from controller.road import load_road
@@ -18,12 +19,20 @@ from controller.tlc import time_to_lane_crossing
 SHORT = load_road("test_short")
 
 
+def trial(participant, law, lane_width, kind, seed, road="oudshoorn2018", driver=None, **params):
+    """A TrialSpec whose condition is labelled by its law in upper case."""
+    drive = DriveSpec(
+        law=law, lane_width=lane_width, kind=kind, seed=seed, road=road, parameters=params
+    )
+    return TrialSpec(participant, drive, condition=law.upper(), driver=driver)
+
+
 @pytest.fixture(scope="module")
 def short_batch():
     specs = [
-        TrialSpec("P01", "MAN", 3.0, "test", seed=1),
-        TrialSpec("P01", "TLC", 3.0, "test", seed=2),
-        TrialSpec("P02", "REF", 5.0, "training", seed=3, road="test_short"),
+        trial("P01", "man", 3.0, "test", seed=1),
+        trial("P01", "tlc", 3.0, "test", seed=2),
+        trial("P02", "ref", 5.0, "training", seed=3, road="test_short"),
     ]
     return specs, simulate_batch(specs, SHORT)
 
@@ -36,7 +45,7 @@ def test_batch_frames_have_the_telemetry_schema(short_batch):
         np.testing.assert_allclose(np.diff(frame["t"]), 0.01, atol=1e-9)  # 100 Hz
         assert (frame["lane_width"] == spec.lane_width).all()
         assert set(frame["section"]) <= {"straight", "curve", "winding"}
-        if spec.condition == "MAN":
+        if spec.drive.law == "man":
             assert (frame["guidance_torque"] == 0.0).all()
         else:
             assert frame["guidance_torque"].abs().max() > 0.0
@@ -82,7 +91,7 @@ def test_guidance_in_telemetry_is_the_core_law(short_batch):
     for spec, frame in zip(specs[1:], frames[1:], strict=True):
         moving = frame[frame["speed"] > 1.0]
         expected = guidance_torque(
-            spec.condition,
+            spec.drive.law,
             moving["lateral_offset"].to_numpy(),
             moving["heading_error"].to_numpy(),
             moving["speed"].to_numpy(),
@@ -91,6 +100,42 @@ def test_guidance_in_telemetry_is_the_core_law(short_batch):
             spec.lane_width,
         )
         np.testing.assert_allclose(moving["guidance_torque"], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_drives_of_one_law_with_other_parameters_get_their_own_torque():
+    """TLC with K_cbg doubled next to plain TLC in one batch: each row's torque is the law's
+    with that drive's parameters (and twice plain TLC's on the same state)."""
+    specs = [
+        trial("P01", "tlc", 3.0, "test", seed=2),
+        trial("P01", "tlc", 3.0, "test", seed=2, gain=0.6),
+    ]
+    frames = simulate_batch(specs, SHORT, duration=30.0)
+    for spec, frame in zip(specs, frames, strict=True):
+        moving = frame[frame["speed"] > 1.0]
+        state = (
+            moving["lateral_offset"].to_numpy(),
+            moving["heading_error"].to_numpy(),
+            moving["speed"].to_numpy(),
+            (moving["yaw_rate"] / moving["speed"]).to_numpy(),
+            moving["road_curvature"].to_numpy(),
+            3.0,
+        )
+        expected = guidance_torque("tlc", *state, tlc_params=spec.drive.tlc_params)
+        np.testing.assert_allclose(moving["guidance_torque"], expected, rtol=1e-12, atol=1e-12)
+        plain = guidance_torque("tlc", *state)
+        factor = 2.0 if spec.drive.parameters else 1.0
+        np.testing.assert_allclose(expected, factor * plain, rtol=1e-12, atol=1e-15)
+    assert not np.array_equal(frames[0]["lateral_offset"], frames[1]["lateral_offset"])
+
+
+def test_the_drive_s_speed_is_the_cruise_speed():
+    slow = simulate_batch([trial("P01", "man", 3.0, "test", seed=1)], SHORT, duration=40.0)
+    drive = DriveSpec(law="man", lane_width=3.0, kind="test", seed=1, speed=100 / 3.6)
+    [frame] = simulate_batch([TrialSpec("P01", drive)], SHORT, duration=40.0)
+    assert frame["speed"].max() == pytest.approx(100 / 3.6, rel=1e-3)
+    assert slow[0]["speed"].max() == pytest.approx(130 / 3.6, rel=1e-3)
+    with pytest.raises(ValueError, match="share a speed"):
+        simulate_batch([TrialSpec("P01", drive), trial("P01", "man", 3.0, "test", 1)], SHORT)
 
 
 def test_trial_run_reproduces_the_batch(short_batch):
@@ -103,7 +148,7 @@ def test_trial_run_reproduces_the_batch(short_batch):
     while not run.finished:
         st = run.state
         torque = guidance_torque(
-            spec.condition,
+            spec.drive.law,
             st.lateral_offset,
             st.heading_error,
             st.speed,
@@ -134,7 +179,7 @@ def test_kernel_converges_with_the_step():
     """Without noise, halving dt (1 kHz → 2 kHz) moves the 20 s trajectory by < 1 mm:
     the 1 kHz default is accurate, not only stable (the curve starts at 400 m)."""
     driver = DriverParams(motor_noise=0.0, preferred_offset=0.2, tolerance=0.05)
-    spec = TrialSpec("P01", "TLC", 3.0, "test", seed=1, driver=driver)
+    spec = trial("P01", "tlc", 3.0, "test", seed=1, driver=driver)
     coarse = simulate_batch([spec], SHORT, dt=0.001, duration=20.0)[0]
     fine = simulate_batch([spec], SHORT, dt=0.0005, duration=20.0)[0]
     assert coarse["s"].iloc[-1] > 450.0 and coarse["road_curvature"].iloc[-1] > 0.0
@@ -145,15 +190,15 @@ def test_kernel_converges_with_the_step():
 
 
 def test_seed_changes_the_noise():
-    spec = TrialSpec("P01", "MAN", 3.0, "test", seed=1)
-    other = TrialSpec("P01", "MAN", 3.0, "test", seed=2)
+    spec = trial("P01", "man", 3.0, "test", seed=1)
+    other = trial("P01", "man", 3.0, "test", seed=2)
     a, b = simulate_batch([spec, other], SHORT, duration=5.0)
     assert not np.array_equal(a["driver_torque"], b["driver_torque"])
     assert len(a) == 500  # duration cuts the trial at 5 s
 
 
 def test_telemetry_row_has_every_column():
-    run = TrialRun(TrialSpec("P01", "REF", 3.0, "test", seed=1, road="test_short"))
+    run = TrialRun(trial("P01", "ref", 3.0, "test", seed=1, road="test_short"))
     for _ in range(3000):
         run.step(0.0)
     row = run.telemetry_row()
@@ -166,7 +211,7 @@ def test_telemetry_row_has_every_column():
 
 def test_hardware_wheel_angle_steers_the_car():
     """A measured wheel angle replaces the wheel model and the simulated driver."""
-    run = TrialRun(TrialSpec("P01", "MAN", 3.0, "test", seed=1), SHORT)
+    run = TrialRun(trial("P01", "man", 3.0, "test", seed=1), SHORT)
     for _ in range(8000):  # up to speed, straight ahead
         run.step(0.0, wheel_angle=0.0)
     assert run.state.lateral_offset == pytest.approx(0.0, abs=1e-12)
@@ -182,7 +227,7 @@ def test_guidance_torque_moves_the_car_and_the_driver_resists():
     """No noise, a constant 0.5 N·m to the left: the car drifts left until the driver,
     outside its band, holds it there with an equal and opposite torque."""
     driver = DriverParams(motor_noise=0.0, tolerance=0.2, preferred_offset=0.0)
-    spec = TrialSpec("P01", "MAN", 3.0, "test", seed=9, driver=driver)
+    spec = trial("P01", "man", 3.0, "test", seed=9, driver=driver)
     free, pushed = TrialRun(spec, SHORT), TrialRun(spec, SHORT)
     for _ in range(12_000):  # 12 s, still on the first straight
         free.step(0.0)
@@ -195,19 +240,19 @@ def test_guidance_torque_moves_the_car_and_the_driver_resists():
 
 
 def test_bad_specs_rejected():
-    with pytest.raises(ValueError, match="condition"):
-        TrialSpec("P01", "AUTO", 3.0, "test", seed=1)
+    with pytest.raises(ValueError, match="law"):
+        trial("P01", "auto", 3.0, "test", seed=1)
     with pytest.raises(ValueError, match="kind"):
-        TrialSpec("P01", "MAN", 3.0, "practice", seed=1)
+        trial("P01", "man", 3.0, "practice", seed=1)
     with pytest.raises(ValueError, match="lane_width"):
-        TrialSpec("P01", "MAN", 0.0, "test", seed=1)
+        trial("P01", "man", 0.0, "test", seed=1)
     with pytest.raises(ValueError, match="seed"):
-        TrialSpec("P01", "MAN", 3.0, "test", seed=-1)
-    run = TrialRun(TrialSpec("P01", "MAN", 3.0, "test", seed=1), SHORT)
+        trial("P01", "man", 3.0, "test", seed=-1)
+    run = TrialRun(trial("P01", "man", 3.0, "test", seed=1), SHORT)
     with pytest.raises(ValueError, match="finite"):
         run.step(float("nan"))
     with pytest.raises(ValueError, match="duration"):
-        simulate_batch([TrialSpec("P01", "MAN", 3.0, "test", seed=1)], SHORT, duration=-1.0)
+        simulate_batch([trial("P01", "man", 3.0, "test", seed=1)], SHORT, duration=-1.0)
 
 
 def _measures(frame, window=(10.0, 150.0), cap=20.0):
@@ -228,7 +273,7 @@ def test_in_silico_effects_go_the_papers_way():
     road = load_road("oudshoorn2018")
     drivers = draw_cohort(6, seed=2018)
     specs = [
-        TrialSpec(f"P{k + 1:02d}", condition, 3.0, "test", seed=100 * k + j, driver=drivers[k])
+        trial(f"P{k + 1:02d}", condition.lower(), 3.0, "test", seed=100 * k + j, driver=drivers[k])
         for k in range(6)
         for j, condition in enumerate(("MAN", "REF", "TLC"))
     ]

@@ -186,7 +186,11 @@ def test_statistics_data_of_a_study_without_drives(client, logged_in):
     assert data["trials"] == 0
     assert data["participants"] == 1
     assert data["tables"] == {"error": "no recorded drives yet"}
-    assert data["questionnaires"] == {"scores": [], "nausea": []}
+    assert data["questionnaires"] == {
+        "conditions": ["MAN", "REF", "TLC"],
+        "scores": [],
+        "nausea": [],
+    }
     assert (
         client.get(
             f"/console/studies/{study_id}/statistics/table1.csv", headers=logged_in["headers"]

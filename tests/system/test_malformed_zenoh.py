@@ -96,10 +96,10 @@ def _telemetry_rows(n: int, t0: float) -> tuple[tuple, ...]:
 def bad_payloads(rng: random.Random) -> dict[str, list[bytes]]:
     """Payload lists by key name (under ``steerlab/{rig}/``)."""
     state = VehicleState(5, 0.005, 1.0, 0.1, 0.01, 36.1, 0.0, 0.0, 3.0, 0.0).to_bytes()
-    torque = GuidanceCommand(5, 0.005, 1.0, "REF", 0).to_bytes()
+    torque = GuidanceCommand(5, 0.005, 1.0, "ref", 0).to_bytes()
     wheel = WheelState(1, 0.1, 0.2, 0.0).to_bytes()
     telemetry = Telemetry(TELEMETRY_COLUMNS, _telemetry_rows(3, 0.0)).to_bytes()
-    command = {"type": "TrialCommand", "v": 1, "action": "abort", "trial_id": "x"}
+    command = {"type": "TrialCommand", "v": 2, "action": "abort", "trial_id": "x"}
     status = {"type": "TrialStatus", "v": 1, "trial_id": "x", "state": "running", "t": 1.0}
     health = {"type": "Health", "v": 1, "node": "intruder", "t": 1.0, "values": {}}
     guidance_struct = struct.Struct("<BBQddBH")
@@ -115,37 +115,44 @@ def bad_payloads(rng: random.Random) -> dict[str, list[bytes]]:
         GUIDANCE_TORQUE: [
             *_binary_family(torque, rng),
             state,
-            guidance_struct.pack(2, 1, 5, 0.0, 1.0, 7, 0),  # unknown condition code
-            guidance_struct.pack(2, 1, 5, 0.0, 1.0, 1, 0xFFFF),  # undefined flag bits
+            guidance_struct.pack(2, 2, 5, 0.0, 1.0, 7, 0),  # unknown law code
+            guidance_struct.pack(2, 2, 5, 0.0, 1.0, 1, 0xFFFF),  # undefined flag bits
+            guidance_struct.pack(2, 1, 5, 0.0, 1.0, 1, 0),  # version 1
             # parseable: a far-future seq is never applied, a NaN torque never either
-            GuidanceCommand(2**63, 1e9, 1e9, "TLC", 0).to_bytes(),
-            GuidanceCommand(0, 0.0, NAN, "REF", 0).to_bytes(),
-            GuidanceCommand(1, 0.001, 1e6, "TLC", 0).to_bytes(),  # answers a state long gone
+            GuidanceCommand(2**63, 1e9, 1e9, "tlc", 0).to_bytes(),
+            GuidanceCommand(0, 0.0, NAN, "ref", 0).to_bytes(),
+            GuidanceCommand(1, 0.001, 1e6, "tlc", 0).to_bytes(),  # answers a state long gone
         ],
         WHEEL_STATE: [*_binary_family(wheel, rng), WheelState(3, NAN, INF, NAN).to_bytes()],
         TRIAL_COMMAND: [
             *_json_family(command, rng),
             *(
-                json.dumps({"type": "TrialCommand", "v": 1, **fields}).encode()
+                json.dumps({"type": "TrialCommand", "v": 2, **fields}).encode()
                 for fields in (
                     {"action": "launch"},
-                    {"action": "start", "condition": "REF", "lane_width": -3, "kind": "test"},
-                    {"action": "start", "condition": "XYZ", "lane_width": 3, "kind": "test"},
-                    {"action": "start", "condition": "REF", "lane_width": 3, "kind": "race"},
+                    {"action": "start", "drive": {"law": "ref", "lane_width": -3, "kind": "test"}},
+                    {"action": "start", "drive": {"law": "XYZ", "lane_width": 3, "kind": "test"}},
+                    {"action": "start", "drive": {"law": "ref", "lane_width": 3, "kind": "race"}},
                     {
                         "action": "start",
-                        "condition": "REF",
-                        "lane_width": 3,
-                        "kind": "test",
-                        "seed": -1,
+                        "drive": {"law": "ref", "lane_width": 3, "kind": "test", "seed": -1},
                     },
                     {
                         "action": "start",
-                        "condition": "REF",
-                        "lane_width": 3,
-                        "kind": "test",
+                        "drive": {
+                            "law": "tlc",
+                            "lane_width": 3,
+                            "kind": "test",
+                            "parameters": {"gain": "abc"},
+                        },
+                    },
+                    {
+                        "action": "start",
+                        "drive": {"law": "ref", "lane_width": 3, "kind": "test"},
                         "duration": "abc",
                     },
+                    {"action": "start", "drive": "ref"},
+                    {"action": "start", "condition": "REF", "lane_width": 3, "kind": "test"},
                     {"action": "start"},
                     {"action": "stop", "trial_id": 42},
                 )

@@ -14,6 +14,7 @@ import yaml
 from fastapi import APIRouter, Query
 from fastapi.responses import FileResponse, StreamingResponse
 
+from backend import sessions
 from backend.api.deps import ExperimenterDep, SessionDep, SettingsDep
 from backend.api.routes.studies import get_study
 from backend.audit import audit
@@ -25,7 +26,9 @@ router = APIRouter(prefix="/studies", tags=["exports"])
 
 
 def trial_rows(study: Study) -> list[dict[str, Any]]:
-    """One row per trial with a kept run: participant, condition, lane_width, kind, file, …"""
+    """One row per trial with a kept run: participant, condition, lane_width, kind, file,
+    law (the drive the run was sent), …"""
+    laws = sessions.study_protocol(study).laws
     rows = []
     for participant in sorted(study.participants, key=lambda p: p.id):
         ps = participant.session
@@ -43,6 +46,7 @@ def trial_rows(study: Study) -> list[dict[str, Any]]:
                     "lane_width": trial.lane_width,
                     "kind": trial.kind,
                     "file": run.telemetry_path,
+                    "law": (run.drive or {}).get("law", laws[trial.condition]),
                     "sequence": participant.sequence_index,
                     "block": trial.block,
                     "trial": trial.index,

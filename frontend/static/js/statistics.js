@@ -9,7 +9,7 @@ const $ = (id) => document.getElementById(id);
 const FIGURES = [
   ["figure3", "Figure 3 — guidance torque against lateral deviation (3 m and 5 m), REF and TLC, from the guidance laws."],
   ["figure4", "Figure 4 — densities of lateral position and TLC per condition."],
-  ["figure5", "Figure 5 — mean guidance torque per 0.4 s TLC bin, REF and TLC."],
+  ["figure5", "Figure 5 — mean guidance torque per 0.4 s TLC bin, per guided condition."],
 ];
 
 function query() {
@@ -23,21 +23,22 @@ function query() {
   return params.toString();
 }
 
-function table1(rows) {
+/** Table 1; `conditions` are the study's condition labels, one column each, in order. */
+function table1(rows, conditions) {
   if (!rows || !rows.length) return el("p", { class: "muted" }, "Not enough data for this table yet.");
   const showSource = rows.some((r) => r.source !== "steerlab");
   return el("table", { class: "stats-table" },
     el("thead", {}, el("tr", {}, el("th", {}, "Measure"), showSource ? el("th", {}, "Source") : null,
-      el("th", {}, "MAN"), el("th", {}, "REF"), el("th", {}, "TLC"), el("th", {}, "Test"), el("th", {}, "Pairs different"))),
+      ...conditions.map((c) => el("th", {}, c)), el("th", {}, "Test"), el("th", {}, "Pairs different"))),
     el("tbody", {}, ...rows.map((r) => el("tr", { class: r.source === "steerlab" ? null : "paper" },
       el("td", {}, r.source === "steerlab" ? r.label : ""), showSource ? el("td", {}, r.source) : null,
-      el("td", {}, r.MAN), el("td", {}, r.REF), el("td", {}, r.TLC), el("td", {}, r.anova), el("td", {}, r.pairs_different)))));
+      ...conditions.map((c) => el("td", {}, r[c] ?? "–")), el("td", {}, r.anova), el("td", {}, r.pairs_different)))));
 }
 
-function scoresTable(rows) {
+function scoresTable(rows, conditions) {
   if (!rows.length) return el("p", { class: "muted" }, "No questionnaire answers yet.");
-  return el("table", {}, el("thead", {}, el("tr", {}, el("th", {}, "Score, mean (SD)"), el("th", {}, "MAN"), el("th", {}, "REF"), el("th", {}, "TLC"))),
-    el("tbody", {}, ...rows.map((r) => el("tr", {}, el("td", {}, r.label), el("td", {}, r.MAN), el("td", {}, r.REF), el("td", {}, r.TLC)))));
+  return el("table", {}, el("thead", {}, el("tr", {}, el("th", {}, "Score, mean (SD)"), ...conditions.map((c) => el("th", {}, c)))),
+    el("tbody", {}, ...rows.map((r) => el("tr", {}, el("td", {}, r.label), ...conditions.map((c) => el("td", {}, r[c] ?? "–"))))));
 }
 
 function nauseaTable(rows) {
@@ -116,13 +117,13 @@ async function load() {
   $("stats-title").textContent = `Statistics · ${data.study}`;
   $("stats-meta").textContent = `${data.participants} participants · ${data.trials} recorded drives` +
     (data.tlc_cap ? ` · infinite TLC capped at ${data.tlc_cap} s` : "");
-  $("table-paper").replaceChildren(table1(data.tables.paper_rank_anova));
-  $("table-within").replaceChildren(table1(data.tables.rm_anova_ranks));
+  $("table-paper").replaceChildren(table1(data.tables.paper_rank_anova, data.tables.conditions || []));
+  $("table-within").replaceChildren(table1(data.tables.rm_anova_ranks, data.tables.conditions || []));
   const notes = [];
   if (data.tables.error) notes.push(`Tests not available yet: ${data.tables.error}.`);
   if (data.tables.paper_note) notes.push(`No paper values here: ${data.tables.paper_note}.`);
   $("stats-error").textContent = notes.join(" ");
-  $("q-scores").replaceChildren(scoresTable(data.questionnaires.scores));
+  $("q-scores").replaceChildren(scoresTable(data.questionnaires.scores, data.questionnaires.conditions));
   $("q-nausea").replaceChildren(nauseaTable(data.questionnaires.nausea));
   figures();
   downloads();

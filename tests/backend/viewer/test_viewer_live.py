@@ -26,6 +26,7 @@ PUBLISHER = textwrap.dedent(
     import numpy as np
     import zenoh
     from backend.core.config import ZenohSettings
+    from controller.drive import DriveSpec
     from controller.messages import Telemetry, TrialCommand, VehicleState
     from controller.road import load_road
     from controller.telemetry_io import TELEMETRY_NUMERIC_COLUMNS
@@ -35,9 +36,9 @@ PUBLISHER = textwrap.dedent(
     road = load_road("test_short")
     settings = ZenohSettings(listen=[listen], connect=[connect])
     columns = tuple(TELEMETRY_NUMERIC_COLUMNS)
+    drive = DriveSpec(law="tlc", lane_width=5.0, kind="test", road="test_short", seed=1)
     command = TrialCommand(action="start", trial_id="live-test", participant="P01",
-                           condition="TLC", lane_width=5.0, kind="test", road="test_short",
-                           seed=1, duration=None)
+                           drive=drive, duration=None)
 
     def lane(t):
         return 420.0 + 30.0 * t, 0.3 * np.sin(0.5 * t)  # in test_short's left curve
