@@ -219,12 +219,27 @@ def test_statistics_filters_are_checked(client, logged_in, query):
     assert response.status_code == 422
 
 
-def test_mean_sd_text_matches_numpy():
-    values = [12.5, 40.0, 55.0, 70.0]
-    expected = f"{np.mean(values):.2f} ({np.std(values, ddof=1):.2f}), n = 4"
-    assert _mean_sd_text(values) == expected
-    assert _mean_sd_text([3.0]) == "3.00 (n = 1)"
-    assert _mean_sd_text([]) == "–"
+def test_mean_sd_text_of_the_analysis_summary_matches_numpy():
+    import pandas as pd
+
+    from backend.analysis.questionnaires import questionnaire_summary
+
+    values = [12.5, 40.0, 55.0, 70.0, 3.0]
+    scored = pd.DataFrame(
+        {
+            "participant": ["P1", "P2", "P3", "P4", "P1"],
+            "condition": ["TLC"] * 4 + ["MAN"],
+            "lane_width": 3.0,
+            "kind": "test",
+            "questionnaire": "nasa_tlx",
+            "scale": "raw_tlx",
+            "score": values,
+        }
+    )
+    summary = questionnaire_summary(scored, by=()).set_index("condition")
+    expected = f"{np.mean(values[:4]):.2f} ({np.std(values[:4], ddof=1):.2f}), n = 4"
+    assert _mean_sd_text(summary.loc["TLC"]) == expected
+    assert _mean_sd_text(summary.loc["MAN"]) == "3.00 (n = 1)"
 
 
 @pytest.mark.parametrize(

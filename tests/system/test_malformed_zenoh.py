@@ -78,7 +78,10 @@ def _json_family(valid: dict, rng: random.Random) -> list[bytes]:
     out = [rng.randbytes(n) for n in (0, 1, 5, 64, 1000)]
     out += [text[:n] for n in range(0, len(text), max(1, len(text) // 12))]
     out += [b"[]", b"null", b"42", b'"x"', b"\xff\xfe{", b"{" * 50]
-    out += [json.dumps({**valid, "v": 2}).encode(), json.dumps({**valid, "type": "Nope"}).encode()]
+    out += [
+        json.dumps({**valid, "v": valid["v"] + 1}).encode(),
+        json.dumps({**valid, "type": "Nope"}).encode(),
+    ]
     out += [json.dumps({k: v for k, v in valid.items() if k != "type"}).encode()]
     return out
 
