@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "controller": ("The rig's guidance controller node", "backend.commands.controller"),
     "view": ("The viser 3D view: live rig, driver's view, replay", "backend.commands.view"),
     "simulate": ("The whole study in silico with simulated drivers", "backend.commands.simulate"),
+    "power": ("Power and sample size from the simulated cohort", "backend.commands.power"),
 }
 
 

@@ -50,9 +50,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.session_factory = factory
         app.state.lab = lab
         app.state.limiter = auth.AttemptLimiter()
+        from backend.power_jobs import PowerJobs
+
+        app.state.power_jobs = PowerJobs(settings.data_dir / "power")
         try:
             yield
         finally:
+            app.state.power_jobs.close()
             lab.close()
             engine.dispose()
 

@@ -162,6 +162,11 @@ def statistics_page(study_id: int, request: Request, login: LoginDep) -> Respons
     return _page(request, "statistics.html", login, page="statistics", study_id=study_id)
 
 
+@router.get("/console/studies/{study_id}/plan")
+def plan_page(study_id: int, request: Request, login: LoginDep) -> Response:
+    return _page(request, "plan.html", login, study_id=study_id)
+
+
 @router.get("/tablet")
 def tablet_page(request: Request) -> Response:
     response = templates.TemplateResponse(request, "tablet.html", {})

@@ -49,6 +49,8 @@ WRONG_CREDENTIAL_EXAMPLES = 3
 SKIPPED = {
     "GET /api/rig/stream",  # an endless Server-Sent-Events stream
     "POST /api/auth/logout",  # would end the flood's own login
+    # starts a minutes-long simulation in the background (tests/frontend/test_plan_in_browser.py)
+    "POST /api/studies/{study_id}/power",
 }
 IMMUTABLE = {
     "studies": "name, protocol_name, created_by",

@@ -9,6 +9,7 @@ from backend.api.routes import (
     exports,
     health,
     participants,
+    power,
     questionnaires,
     rig,
     sessions,
@@ -30,4 +31,5 @@ ROUTERS = [
     questionnaires.router,
     audit.router,
     exports.router,
+    power.router,
 ]
