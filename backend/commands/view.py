@@ -34,6 +34,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="starting camera (default: settings, chase)",
     )
     parser.add_argument("--rate", type=float, help="scene update rate [Hz] (default 30)")
+    parser.add_argument(
+        "--display-port",
+        type=int,
+        help="port of the participant screens (default: settings, 8081; -1 serves none)",
+    )
+    parser.add_argument(
+        "--display-rate",
+        type=float,
+        help="pose rate of the participant screens [Hz] (default: settings, 60; up to 144)",
+    )
+    parser.add_argument(
+        "--light", choices=["day", "dusk"], help="light of the participant screens at start"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
 
     from backend.commands.sim import rig_settings, setup_logging
     from backend.viewer import ViewerOptions, start_viewer
+    from backend.viewer.access import lab_secret
+    from backend.viewer.display import Screen
 
     setup_logging(args)
     settings = rig_settings(args)
@@ -55,6 +70,15 @@ def run(args: argparse.Namespace) -> int:
         rate_hz=args.rate or viewer_settings.rate_hz,
         camera=args.camera or viewer_settings.camera,
         zenoh=settings.zenoh,
+        display_port=(
+            viewer_settings.display_port
+            if args.display_port is None
+            else (None if args.display_port < 0 else args.display_port)
+        ),
+        display_rate_hz=args.display_rate or viewer_settings.display_rate_hz,
+        screens=tuple(Screen(**s.model_dump()) for s in viewer_settings.screens),
+        light=args.light or viewer_settings.light,
+        secret=lab_secret(settings),
     )
     try:
         viewer = start_viewer(options)
@@ -63,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     what = f"replay of {args.replay}" if args.replay else f"live view of rig {settings.rig}"
     print(f"steerlab 3D view ({what}): {viewer.url}   (Ctrl-C stops)", flush=True)
+    if viewer.display is not None:
+        for name in viewer.display.screens:
+            print(f"  participant screen {name}: {viewer.display.url(name)}", flush=True)
     try:
         threading.Event().wait()
     except KeyboardInterrupt:

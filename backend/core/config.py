@@ -55,6 +55,16 @@ class ServerSettings(BaseModel):
     """A start the rig does not confirm within this time ends the run as no_rig [s]."""
 
 
+class ScreenSettings(BaseModel):
+    """One participant screen: its direction from straight ahead and its width."""
+
+    name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
+    yaw_offset_deg: float = Field(default=0.0, ge=-180.0, le=180.0)
+    """Direction of the screen's centre from straight ahead [deg], + left."""
+    fov_deg: float = Field(default=60.0, ge=1.0, le=170.0)
+    """Horizontal field of view [deg]."""
+
+
 class ViewerSettings(BaseModel):
     """The viser 3D view (live and replay), on its own port."""
 
@@ -68,7 +78,23 @@ class ViewerSettings(BaseModel):
     rate_hz: float = Field(default=30.0, ge=1.0, le=120.0)
     """Scene update rate [Hz]; the view only ever draws the latest telemetry sample."""
     camera: Literal["free", "chase", "driver"] = "chase"
-    """Starting camera: free orbit, chase camera, or the driver's eye (participant screen)."""
+    """Starting camera of the experimenter's view: free orbit, chase camera, or driver's eye."""
+    display_port: int | None = Field(default=8081, ge=0, le=65535)
+    """Port of the participant screens (`/display?screen=…`); None serves none."""
+    display_rate_hz: float = Field(default=60.0, ge=1.0, le=144.0)
+    """Pose rate of the participant screens [Hz]: the display's refresh rate."""
+    light: Literal["day", "dusk"] = "day"
+    """Light of the participant screens at start (the console can change it)."""
+    screens: list[ScreenSettings] = Field(
+        default_factory=lambda: [
+            ScreenSettings(name="left", yaw_offset_deg=60.0),
+            ScreenSettings(name="centre", yaw_offset_deg=0.0),
+            ScreenSettings(name="right", yaw_offset_deg=-60.0),
+        ]
+    )
+    """The participant screens; the default is the paper's three projectors, 180° wide."""
+    secret: str | None = Field(default=None, min_length=16)
+    """Secret of the 3D views' tokens; None = the file `<data_dir>/viewer.secret`."""
 
 
 class Settings(BaseSettings):

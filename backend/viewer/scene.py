@@ -321,6 +321,36 @@ def driver_camera(
     )
 
 
+@dataclass(frozen=True)
+class ScreenView:
+    """One participant screen's camera: the driver's eye and where it looks."""
+
+    eye: np.ndarray
+    """Eye point in the world [m]."""
+    yaw: float
+    """Direction of the view about the world's z axis [rad] (vehicle yaw + screen offset)."""
+    pitch: float
+    """Elevation of the view [rad], + up."""
+
+
+def screen_view(
+    x: float,
+    y: float,
+    yaw: float,
+    yaw_offset: float = 0.0,
+    geometry: VehicleGeometry = VEHICLE,
+    look_distance: float = 50.0,
+) -> ScreenView:
+    """The camera of a screen ``yaw_offset`` [rad] (+ left) from straight ahead.
+
+    Every screen shares the driver's eye point; the view pitches down as
+    :func:`driver_camera` does, so the centre screen shows what the driver's view shows.
+    """
+    eye = transform_points(T_world_vehicle(x, y, yaw), np.asarray(geometry.eye, dtype=float))
+    pitch = -math.atan2(0.5 * geometry.eye[2], look_distance)
+    return ScreenView(eye, yaw + yaw_offset, pitch)
+
+
 def chase_camera(
     x: float,
     y: float,

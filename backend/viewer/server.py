@@ -37,6 +37,9 @@ from typing import Any
 import numpy as np
 
 from backend.viewer import scene
+from backend.viewer.access import lab_secret
+from backend.viewer.display import SCREENS, DisplayPose, DisplayServer, Screen
+from backend.viewer.palette import DAY
 from controller.guidance import DEFAULT_VEHICLE_WIDTH, TLC_PARAMS, TlcGuidanceParams
 
 log = logging.getLogger(__name__)
@@ -47,12 +50,12 @@ CAMERA_MODES = ("free", "chase", "driver")
 REPLAY_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 """Replay speeds offered (× real time)."""
 
-SKY_TOP = (96, 150, 214)
-SKY_HORIZON = (206, 224, 240)
-GRASS = (78, 118, 58)
-ASPHALT = (58, 60, 64)
-PAINT = (242, 242, 236)
-POSTS = (236, 236, 230)
+SKY_TOP = DAY.sky_top
+SKY_HORIZON = DAY.sky_horizon
+GRASS = DAY.grass
+ASPHALT = DAY.asphalt
+PAINT = DAY.paint
+POSTS = DAY.posts
 LEFT_PATH = (255, 140, 0)
 RIGHT_PATH = (0, 170, 255)
 TRAIL = (190, 90, 255)
@@ -97,6 +100,18 @@ class ViewerOptions:
     """Longest time drawn along an uncertainty path [s]."""
     zenoh: Any = None
     """``backend.core.config.ZenohSettings`` of the live view; None = the defaults."""
+    display_port: int | None = 0
+    """Port of the participant screens (:mod:`backend.viewer.display`); 0 (default here;
+    the lab's settings say 8081) picks a free one, None serves none."""
+    display_rate_hz: float = 60.0
+    """Pose rate of the participant screens [Hz] (the display's refresh rate, up to 144)."""
+    screens: tuple[Screen, ...] = SCREENS
+    """The participant screens: name, yaw offset and horizontal field of view of each."""
+    light: str = "day"
+    """Light of the participant screens at start: "day" or "dusk"."""
+    secret: str | None = None
+    """Secret of the view and control tokens (:mod:`backend.viewer.access`); None makes a
+    random one (only this process then knows the tokens)."""
 
     def __post_init__(self) -> None:
         if self.camera not in CAMERA_MODES:
@@ -160,9 +175,7 @@ class ViewerServer:
         self._payload_count = 0
         self._drawn_count = 0
         self._pending_command: Any = None
-        self._latest_state: bytes | None = None
-        self._state_count = 0
-        self._drawn_state_count = 0
+        self._states = None  # zenoh subscriber keeping only the newest vehicle state
         self._state_seen_at = -math.inf
         self._latest_row: dict[str, Any] | None = None
         self._stats = _Stats()
@@ -186,8 +199,25 @@ class ViewerServer:
             self.road = load_road(options.road)
         self.lane_width = lane_width
 
+        self.display: DisplayServer | None = None
+        if options.display_port is not None:
+            self.display = DisplayServer(
+                self.road,
+                lane_width,
+                host=options.host,
+                port=int(options.display_port),
+                rate_hz=options.display_rate_hz,
+                screens=options.screens,
+                secret=options.secret,
+                light=options.light,
+            )
         # A port in use makes viser try the next ones: `.url` tells the one it got.
-        self.viser = viser.ViserServer(host=options.host, port=int(options.port), verbose=False)
+        try:
+            self.viser = viser.ViserServer(host=options.host, port=int(options.port), verbose=False)
+        except BaseException:
+            if self.display is not None:
+                self.display.stop()
+            raise
         try:
             self.viser.gui.configure_theme(
                 control_width="medium", show_share_button=False, brand_color=(40, 90, 160)
@@ -203,6 +233,8 @@ class ViewerServer:
                 self._open_zenoh()
         except BaseException:
             self.viser.stop()  # never leave a half-built server listening
+            if self.display is not None:
+                self.display.stop()
             raise
         self._thread = threading.Thread(target=self._run, name="steerlab-viewer", daemon=True)
         self._thread.start()
@@ -317,6 +349,8 @@ class ViewerServer:
                 log.debug("zenoh session close failed", exc_info=True)
             self._session = None
         self.viser.stop()
+        if self.display is not None:
+            self.display.stop()
 
     def __enter__(self) -> ViewerServer:
         return self
@@ -344,6 +378,8 @@ class ViewerServer:
         self.viser.initial_camera.far = 6000.0
 
     def _build_road(self) -> None:
+        if self.display is not None:
+            self.display.set_scene(self.road, self.lane_width)
         sc = self.viser.scene
         vertices, faces = scene.ground_plane(self.road)
         sc.add_mesh_simple(
@@ -494,6 +530,8 @@ class ViewerServer:
     # -- live input ------------------------------------------------------------------------
 
     def _open_zenoh(self) -> None:
+        import zenoh
+
         from backend.core.config import ZenohSettings
         from controller.zenoh_session import (
             TELEMETRY,
@@ -507,7 +545,19 @@ class ViewerServer:
         self._session = open_session(settings)
         rig = self.options.rig
         self._session.declare_subscriber(key(rig, TELEMETRY), self._on_telemetry)
-        self._session.declare_subscriber(key(rig, VEHICLE_STATE), self._on_state)
+        # States come at 1 kHz: zenoh keeps only the newest of each subscriber in a ring
+        # of one, taken when needed, so no Python runs per state and none queue up behind
+        # a busy interpreter (the view's timer and the participant screens' pump each have
+        # their own).
+        self._states = self._session.declare_subscriber(
+            key(rig, VEHICLE_STATE), zenoh.handlers.RingChannel(1)
+        )
+        if self.display is not None:
+            self.display.follow_states(
+                self._session.declare_subscriber(
+                    key(rig, VEHICLE_STATE), zenoh.handlers.RingChannel(1)
+                )
+            )
         self._session.declare_subscriber(key(rig, TRIAL_COMMAND), self._on_command)
 
     # zenoh's threads: keep only the latest payload of each kind; decoding happens on the
@@ -518,12 +568,6 @@ class ViewerServer:
         with self._lock:
             self._latest_payload = payload
             self._payload_count += 1
-
-    def _on_state(self, sample) -> None:
-        payload = sample.payload.to_bytes()
-        with self._lock:
-            self._latest_state = payload
-            self._state_count += 1
 
     def _on_command(self, sample) -> None:
         payload = sample.payload.to_bytes()
@@ -539,7 +583,6 @@ class ViewerServer:
 
         with self._lock:
             payload, count = self._latest_payload, self._payload_count
-            state_payload, state_count = self._latest_state, self._state_count
             command, self._pending_command = self._pending_command, None
         if command is not None:
             try:
@@ -562,8 +605,9 @@ class ViewerServer:
                 self._latest_row = records[-1]
                 self._check_road(records[-1])
         now = time.monotonic()
-        if state_payload is not None and state_count != self._drawn_state_count:
-            self._drawn_state_count = state_count
+        newest = self._states.try_recv() if self._states is not None else None
+        if newest is not None:
+            state_payload = newest.payload.to_bytes()
             try:
                 state = VehicleState.from_bytes(state_payload)
             except MessageError as error:
@@ -731,6 +775,20 @@ class ViewerServer:
                 self._readout_frame = frame
         self._frame = frame
         self._stats.frames_drawn += 1
+        if self._replay is not None and self.display is not None:
+            # A replay runs at its own speed and may pause: the screens show each replayed
+            # pose as it is, without extrapolating (speed and yaw rate 0).
+            self.display.offer_pose(
+                DisplayPose(
+                    seq=self._stats.frames_drawn,
+                    t=frame.t,
+                    x=frame.x,
+                    y=frame.y,
+                    yaw=frame.yaw,
+                    speed=0.0,
+                    yaw_rate=0.0,
+                )
+            )
         self._update_cameras(frame)
 
     def _flush_geometry(self, now: float) -> None:
@@ -881,10 +939,15 @@ def options_from(settings_or_args) -> ViewerOptions:
             host=viewer.host,
             port=viewer.port,
             rig=settings_or_args.rig,
-            road=getattr(viewer, "road", "oudshoorn2018"),
-            rate_hz=float(getattr(viewer, "rate_hz", 30.0)),
-            camera=getattr(viewer, "camera", "chase"),
+            road=viewer.road,
+            rate_hz=float(viewer.rate_hz),
+            camera=viewer.camera,
             zenoh=settings_or_args.zenoh,
+            display_port=viewer.display_port,
+            display_rate_hz=float(viewer.display_rate_hz),
+            screens=tuple(Screen(**s.model_dump()) for s in viewer.screens),
+            light=viewer.light,
+            secret=lab_secret(settings_or_args),
         )
     if isinstance(settings_or_args, dict):
         values = dict(settings_or_args)

@@ -1,0 +1,513 @@
+"""The participant's screens: the driver's view of the road at the display's rate, nothing else.
+
+The viewer process serves them on their own port (``display_port``, 8081 by default), apart
+from the experimenter's viser view, because viser cannot give a driving display: its page
+always carries its own chrome (connection state, notifications, the control panel's dock)
+and orbit controls that anyone at the page can use, it moves the camera only when a
+message arrives (no motion between updates) and its camera messages share one windowed
+queue with the experimenter's GUI and geometry.
+
+- ``GET /display?screen=left|centre|right&token=T``: one full-window WebGL canvas
+  (``frontend/templates/display.html`` and ``frontend/static/js/display.js``) with no
+  controls; input on the page changes nothing.
+- ``GET /display/scene?token=T``: the static geometry (ground, road, markings, posts) and
+  the light, as JSON; a page fetches it once, and again only when the road, the lane width
+  or the light changes.
+- ``WS /display/ws?token=T&screen=S``: the screen's yaw offset and field of view, what the
+  screens show, and then the newest pose at ``rate_hz`` (60 Hz by default, up to 144). The
+  pose is the latest ``vehicle/state`` (1 kHz) put on the drawn road; a pump of its own
+  sends it, independent of the viser view's timer, and each page keeps only the newest
+  (a slow page never holds up the others). The page extrapolates the pose along the
+  car's current arc to the time of each animation frame, so motion stays smooth when an
+  update is late.
+- ``GET|PUT /display/control`` with ``Authorization: Bearer <control token>``: what the
+  screens show (``road`` or ``blank``) and the light (``day`` or ``dusk``). Only the
+  experimenter console knows that token (through the backend's ``/api/display``); the
+  participant pages hold only the view token, which lets them watch, never steer.
+
+Tokens come from one secret (:mod:`backend.viewer.access`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from backend.viewer import access, scene
+from backend.viewer.palette import DAY, LIGHTS, Palette, palette
+from frontend import STATIC_DIR, TEMPLATES_DIR
+
+log = logging.getLogger(__name__)
+
+SHOWS = ("road", "blank")
+"""What the participant screens can show: the driver's view, or nothing (a dark screen)."""
+
+MAX_RATE_HZ = 144.0
+"""Fastest display rate offered [Hz]."""
+
+
+@dataclass(frozen=True)
+class Screen:
+    """One participant screen (projector or monitor) of a wrap-around display."""
+
+    name: str
+    yaw_offset_deg: float = 0.0
+    """Direction of the screen's centre from straight ahead [deg], + left."""
+    fov_deg: float = 60.0
+    """Horizontal field of view of the screen [deg]; the vertical one follows the window's
+    shape."""
+
+    def __post_init__(self) -> None:
+        if not self.name or not self.name.isidentifier():
+            raise ValueError(f"a screen needs a plain name, got {self.name!r}")
+        if not -180.0 <= self.yaw_offset_deg <= 180.0:
+            raise ValueError(f"yaw_offset_deg must be within ±180, got {self.yaw_offset_deg}")
+        if not 1.0 <= self.fov_deg <= 170.0:
+            raise ValueError(f"fov_deg must be within 1-170, got {self.fov_deg}")
+
+
+SCREENS = (Screen("left", 60.0, 60.0), Screen("centre", 0.0, 60.0), Screen("right", -60.0, 60.0))
+"""The paper's three projectors: 3 × 60° = 180° horizontally around the driver's eye."""
+
+
+@dataclass(frozen=True)
+class DisplayPose:
+    """The car's world pose at one state, as the screens need it."""
+
+    seq: int
+    """Sequence number of the vehicle state [-]."""
+    t: float
+    """Trial time of the state [s]."""
+    x: float
+    """World x of the front-axle centre [m]."""
+    y: float
+    """World y of the front-axle centre [m]."""
+    yaw: float
+    """Body heading [rad]."""
+    speed: float
+    """Forward speed [m/s]."""
+    yaw_rate: float
+    """Yaw rate [rad/s], + left."""
+    received: float | None = None
+    """Wall-clock time the viewer received the state [s since the epoch]; None in replay."""
+
+    def message(self) -> str:
+        return json.dumps({"type": "pose", **asdict(self)}, allow_nan=False)
+
+
+def pose_from_state(state, road) -> DisplayPose | None:
+    """The world pose of a lane-relative ``VehicleState`` on ``road``; None when the state
+    holds values that cannot be drawn (NaN, inf)."""
+    values = (state.s, state.lateral_offset, state.heading_error, state.speed, state.yaw_rate)
+    if not all(map(math.isfinite, values)):
+        return None
+    x, y, heading = road.pose(state.s, state.lateral_offset)
+    return DisplayPose(
+        seq=int(state.seq),
+        t=float(state.t),
+        x=float(x),
+        y=float(y),
+        yaw=float(heading) + float(state.heading_error),
+        speed=float(state.speed),
+        yaw_rate=float(state.yaw_rate),
+    )
+
+
+def _mesh(name: str, vertices, faces, colour) -> dict[str, Any]:
+    return {
+        "name": name,
+        "colour": list(colour),
+        "vertices": np.round(np.asarray(vertices, dtype=float), 3).ravel().tolist(),
+        "faces": np.asarray(faces, dtype=np.int64).ravel().tolist(),
+    }
+
+
+def display_scene(road, lane_width: float, light: Palette = DAY) -> dict[str, Any]:
+    """The static scene of the participant screens as JSON-ready data.
+
+    Meshes (world frame, z up; vertices flat [x0, y0, z0, x1, …] in metres, faces flat
+    vertex indices, counter-clockwise from the visible side) of the ground, the road
+    surface, both lane markings and the delineator posts, with the light's colours, fog
+    and sky, and the eye point and pitch of the driver in the vehicle frame.
+    """
+    half = 0.5 * float(lane_width)
+    meshes = [
+        _mesh("ground", *scene.ground_plane(road), light.grass),
+        _mesh("road_surface", *scene.road_surface(road, lane_width), light.asphalt),
+        _mesh("left_edge", *scene.lane_marking(road, half), light.paint),
+        _mesh("right_edge", *scene.lane_marking(road, -half), light.paint),
+        _mesh("posts", *scene.delineator_posts(road, lane_width)[:2], light.posts),
+    ]
+    return {
+        "road": road.name,
+        "lane_width": float(lane_width),
+        "light": light.name,
+        "sky": {"top": list(light.sky_top), "horizon": list(light.sky_horizon)},
+        "fog": {"near": light.fog_near, "far": light.fog_far, "colour": list(light.sky_horizon)},
+        "meshes": meshes,
+    }
+
+
+@dataclass(eq=False)
+class _Client:
+    """One connected screen: the newest pose waiting to be sent, and control messages."""
+
+    screen: Screen
+    wake: asyncio.Event = field(default_factory=asyncio.Event)
+    pose: str | None = None
+    controls: list[str] = field(default_factory=list)
+
+
+@dataclass
+class DisplayStats:
+    poses_sent: int = 0
+    ticks: int = 0
+    late_ticks: int = 0
+    clients: int = 0
+
+
+class DisplayServer:
+    """The participant screens' server, on its own thread and event loop.
+
+    Feed it with :meth:`follow_states` (live) or :meth:`offer_pose` (replay), and
+    :meth:`set_scene` whenever the drawn road changes.
+    """
+
+    def __init__(
+        self,
+        road,
+        lane_width: float,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8081,
+        rate_hz: float = 60.0,
+        screens: tuple[Screen, ...] = SCREENS,
+        secret: str | None = None,
+        light: str = "day",
+        show: str = "road",
+    ) -> None:
+        import uvicorn
+
+        if not 1.0 <= float(rate_hz) <= MAX_RATE_HZ:
+            raise ValueError(f"display rate must be within 1-{MAX_RATE_HZ:g} Hz, got {rate_hz}")
+        names = [s.name for s in screens]
+        if not screens or len(set(names)) != len(names):
+            raise ValueError(f"screens need distinct names, got {names}")
+        palette(light)  # raises on an unknown light
+        if show not in SHOWS:
+            raise ValueError(f"show must be one of {SHOWS}, got {show!r}")
+        self.rate_hz = float(rate_hz)
+        self.screens = {s.name: s for s in screens}
+        self.default_screen = "centre" if "centre" in self.screens else names[0]
+        self.tokens = access.Tokens.from_secret(secret)
+        self.host = host
+        self._road = road
+        self._lane_width = float(lane_width)
+        self._light = light
+        self._show = show
+        self._scene_version = 0
+        self._scene_cache: tuple[tuple, bytes] | None = None
+        self._scene_lock = threading.Lock()
+        self._receiver = None
+        self._pose: DisplayPose | None = None
+        self._last_pose: str | None = None
+        self._clients: set[_Client] = set()
+        self.stats = DisplayStats()
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+        config = uvicorn.Config(
+            self._app(),
+            host=host,
+            port=int(port),
+            log_level="warning",
+            lifespan="on",
+            access_log=False,
+        )
+        self._server = uvicorn.Server(config)
+        self._thread = threading.Thread(
+            target=self._server.run, name="steerlab-display", daemon=True
+        )
+        self._thread.start()
+        deadline = time.monotonic() + 20.0
+        while not self._server.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                self._server.should_exit = True
+                raise OSError(f"the participant display could not listen on {host}:{port}")
+            time.sleep(0.01)
+
+    # -- public ----------------------------------------------------------------------------
+
+    @property
+    def port(self) -> int:
+        return int(self._server.servers[0].sockets[0].getsockname()[1])
+
+    def url(self, screen: str | None = None) -> str:
+        """The page of one screen, with its view token, e.g. for a projector's browser."""
+        host = self.host if self.host not in ("0.0.0.0", "::", "") else "127.0.0.1"
+        query = f"screen={screen}&" if screen else ""
+        return f"http://{host}:{self.port}/display?{query}token={self.tokens.view}"
+
+    @property
+    def control_url(self) -> str:
+        host = self.host if self.host not in ("0.0.0.0", "::", "") else "127.0.0.1"
+        return f"http://{host}:{self.port}/display/control"
+
+    def follow_states(self, receiver) -> None:
+        """Live: take the newest ``vehicle/state`` from ``receiver`` at every tick (a zenoh
+        subscriber with a ring of one, or anything with ``try_recv() -> sample | None``)."""
+        self._receiver = receiver
+
+    def offer_pose(self, pose: DisplayPose) -> None:
+        """Replay: the pose to show (the newest wins)."""
+        self._pose = pose
+
+    def set_scene(self, road, lane_width: float) -> None:
+        """The road and lane width drawn from now on (a new trial); pages refetch the scene."""
+        if road is self._road and abs(float(lane_width) - self._lane_width) < 1e-9:
+            return
+        self._road, self._lane_width = road, float(lane_width)
+        self._changed()
+
+    def control(self, show: str | None = None, light: str | None = None) -> dict[str, str]:
+        """Set what the screens show and their light; returns the settings in force."""
+        if show is not None and show not in SHOWS:
+            raise ValueError(f"show must be one of {SHOWS}, got {show!r}")
+        if light is not None and light not in LIGHTS:
+            raise ValueError(f"light must be one of {LIGHTS}, got {light!r}")
+        changed = False
+        if show is not None and show != self._show:
+            self._show, changed = show, True
+        if light is not None and light != self._light:
+            self._light, changed = light, True
+        if changed:
+            self._changed()
+        return self.settings
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return {
+            "show": self._show,
+            "light": self._light,
+            "rate_hz": self.rate_hz,
+            "screens": [asdict(s) for s in self.screens.values()],
+        }
+
+    def stop(self) -> None:
+        self._server.should_exit = True
+        self._thread.join(timeout=10.0)
+
+    # -- scene -----------------------------------------------------------------------------
+
+    def _changed(self) -> None:
+        self._scene_version += 1
+        message = json.dumps({"type": "settings", **self._client_settings()})
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._broadcast_control, message)
+
+    def _client_settings(self) -> dict[str, Any]:
+        return {"show": self._show, "light": self._light, "scene_version": self._scene_version}
+
+    def _scene_bytes(self) -> bytes:
+        key = (self._road.name, id(self._road), self._lane_width, self._light)
+        with self._scene_lock:
+            if self._scene_cache is None or self._scene_cache[0] != key:
+                data = display_scene(self._road, self._lane_width, palette(self._light))
+                self._scene_cache = (key, json.dumps(data, separators=(",", ":")).encode())
+            return self._scene_cache[1]
+
+    # -- the pump --------------------------------------------------------------------------
+
+    def _take_pose(self) -> DisplayPose | None:
+        from controller.messages import MessageError, VehicleState
+
+        sample = self._receiver.try_recv() if self._receiver is not None else None
+        if sample is None:
+            pose, self._pose = self._pose, None
+            return pose
+        received = time.time()
+        try:
+            vehicle_state = VehicleState.from_bytes(sample.payload.to_bytes())
+        except MessageError as error:
+            log.warning("display: ignoring vehicle state: %s", error)
+            return None
+        pose = pose_from_state(vehicle_state, self._road)
+        if pose is None:
+            return None
+        return DisplayPose(**{**asdict(pose), "received": received})
+
+    async def _pump(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.rate_hz
+        next_tick = loop.time()
+        while True:
+            next_tick += period
+            delay = next_tick - loop.time()
+            if delay > 0.0:
+                await asyncio.sleep(delay)
+            elif delay < -period:
+                self.stats.late_ticks += 1
+                next_tick = loop.time()  # fell behind: skip, never queue up ticks
+            self.stats.ticks += 1
+            try:
+                pose = self._take_pose()
+                if pose is None:
+                    continue
+                text = self._last_pose = pose.message()
+            except Exception:  # keep the screens alive; one bad state must not end them
+                log.exception("display pose failed")
+                continue
+            for client in self._clients:
+                client.pose = text
+                client.wake.set()
+            self.stats.poses_sent += 1
+
+    def _broadcast_control(self, message: str) -> None:
+        for client in self._clients:
+            client.controls.append(message)
+            client.wake.set()
+
+    # -- the web app -----------------------------------------------------------------------
+
+    def _app(self):
+        from starlette.applications import Starlette
+        from starlette.middleware import Middleware
+        from starlette.middleware.gzip import GZipMiddleware
+        from starlette.responses import FileResponse, JSONResponse, Response
+        from starlette.routing import Route, WebSocketRoute
+        from starlette.websockets import WebSocket, WebSocketDisconnect
+
+        page_headers = {
+            "Cache-Control": "no-store",
+            "Referrer-Policy": "no-referrer",
+            "X-Content-Type-Options": "nosniff",
+            "Content-Security-Policy": (
+                "default-src 'none'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+                "connect-src 'self'; base-uri 'none'; form-action 'none'; "
+                "frame-ancestors 'none'"
+            ),
+        }
+
+        def denied() -> Response:
+            return JSONResponse({"detail": "a valid view token is needed"}, 403)
+
+        async def page(request) -> Response:
+            if not self.tokens.is_view(request.query_params.get("token")):
+                return denied()
+            screen = request.query_params.get("screen", self.default_screen)
+            if screen not in self.screens:
+                return JSONResponse(
+                    {"detail": f"screen must be one of {sorted(self.screens)}"}, 404
+                )
+            return FileResponse(TEMPLATES_DIR / "display.html", headers=page_headers)
+
+        async def script(request) -> Response:
+            return FileResponse(
+                STATIC_DIR / "js" / "display.js",
+                media_type="text/javascript",
+                headers={"Cache-Control": "no-cache", "X-Content-Type-Options": "nosniff"},
+            )
+
+        async def scene_data(request) -> Response:
+            if not self.tokens.is_view(request.query_params.get("token")):
+                return denied()
+            body = await asyncio.to_thread(self._scene_bytes)
+            return Response(
+                body, media_type="application/json", headers={"Cache-Control": "no-store"}
+            )
+
+        async def control(request) -> Response:
+            header = request.headers.get("authorization", "")
+            scheme, _, token = header.partition(" ")
+            if scheme.lower() != "bearer" or not self.tokens.is_control(token):
+                return JSONResponse({"detail": "the control token is needed"}, 401)
+            if request.method == "PUT":
+                try:
+                    body = await request.json()
+                    if not isinstance(body, dict) or set(body) - {"show", "light"}:
+                        raise ValueError("send a JSON object with show and/or light")
+                    self.control(show=body.get("show"), light=body.get("light"))
+                except (ValueError, json.JSONDecodeError) as error:
+                    return JSONResponse({"detail": str(error)}, 422)
+            return JSONResponse(self.settings)
+
+        async def socket(websocket: WebSocket) -> None:
+            screen = websocket.query_params.get("screen", self.default_screen)
+            if not self.tokens.is_view(websocket.query_params.get("token")):
+                await websocket.close(code=1008)
+                return
+            if screen not in self.screens:
+                await websocket.close(code=1008)
+                return
+            await websocket.accept()
+            client = _Client(self.screens[screen])
+            hello = {
+                "type": "hello",
+                "screen": asdict(client.screen),
+                "rate_hz": self.rate_hz,
+                "eye": list(scene.VEHICLE.eye),
+                **self._client_settings(),
+            }
+            await websocket.send_text(json.dumps(hello))
+            client.pose = self._last_pose  # a screen that joins shows the car at once
+            client.wake.set()
+            self._clients.add(client)
+            self.stats.clients = len(self._clients)
+
+            async def drain() -> None:
+                # The page may send nothing that matters: whatever arrives is dropped.
+                with contextlib.suppress(WebSocketDisconnect):
+                    while True:
+                        message = await websocket.receive()
+                        if message["type"] == "websocket.disconnect":
+                            return
+
+            reader = asyncio.create_task(drain())
+            try:
+                while not reader.done():
+                    wake = asyncio.create_task(client.wake.wait())
+                    await asyncio.wait({wake, reader}, return_when=asyncio.FIRST_COMPLETED)
+                    wake.cancel()
+                    client.wake.clear()
+                    controls, client.controls = client.controls, []
+                    for message in controls:
+                        await websocket.send_text(message)
+                    pose, client.pose = client.pose, None
+                    if pose is not None:
+                        await websocket.send_text(pose)
+            except (WebSocketDisconnect, RuntimeError, OSError):
+                pass  # the page went away
+            finally:
+                reader.cancel()
+                self._clients.discard(client)
+                self.stats.clients = len(self._clients)
+
+        @contextlib.asynccontextmanager
+        async def lifespan(app):
+            self._loop = asyncio.get_running_loop()
+            pump = asyncio.create_task(self._pump())
+            try:
+                yield
+            finally:
+                pump.cancel()
+
+        return Starlette(
+            routes=[
+                Route("/display", page),
+                Route("/display/display.js", script),
+                Route("/display/scene", scene_data),
+                Route("/display/control", control, methods=["GET", "PUT"]),
+                WebSocketRoute("/display/ws", socket),
+            ],
+            middleware=[Middleware(GZipMiddleware, minimum_size=2048)],
+            lifespan=lifespan,
+        )

@@ -1,0 +1,326 @@
+// The participant's screen: the road from the driver's eye, drawn with WebGL2, nothing else.
+//
+// The viewer's display server (backend/viewer/display.py) sends the screen's yaw offset and
+// field of view, then the car's newest world pose at the display rate. Every animation
+// frame extrapolates that pose along the car's current arc (speed, yaw rate) to the frame's
+// time, so motion stays smooth when an update is late; the static scene is fetched once per
+// road, lane width and light. The page reads no input: nothing on it can be clicked, and
+// what it shows is chosen by the experimenter's console only.
+//
+// For tests and the latency benchmark, window.steerlabDisplay holds what the page did:
+// `received` [seq, arrival ms since the epoch, the viewer's own arrival ms], `applied` [seq, ms since the epoch] for the
+// first frame drawn with each pose, `frameLog` [ms since the epoch, seq] of every frame, and
+// `camera`, the eye and view of the last frame.
+
+const MAX_EXTRAPOLATION = 0.1; // s: beyond this a missing update freezes the view
+const CLOCK_RELAX = 0.05; // ms per pose: lets the clock offset follow a sim that runs slow
+const LOOK_DISTANCE = 50.0; // m, as scene.driver_camera
+const NEAR = 0.5; // m: nothing of the car is drawn, so nothing is nearer than the road
+const FAR = 6000.0; // m
+const LOG_LIMIT = 200000;
+
+const params = new URLSearchParams(location.search);
+const token = params.get("token") || "";
+const screenName = params.get("screen") || "";
+const canvas = document.getElementById("road");
+const gl = canvas.getContext("webgl2", { antialias: true, alpha: false, desynchronized: true });
+
+const record = {
+  ready: false, frames: 0, received: [], applied: [], frameLog: [], camera: null, screen: null,
+  show: null, light: null, error: null,
+};
+window.steerlabDisplay = record;
+
+const now = () => performance.timeOrigin + performance.now();
+let screen = null;
+let eyeLocal = [-1.85, 0.37, 1.2];
+let show = "road";
+let sceneVersion = -1;
+let loadingVersion = -1;
+let scene = null;
+let sample = null;
+let clockOffset = null; // ms: arrival − trial time of the least-delayed pose
+let appliedSeq = -1;
+
+document.addEventListener("contextmenu", (event) => event.preventDefault());
+
+// ------------------------------------------------------------------------ WebGL programs
+
+function compile(type, source) {
+  const shader = gl.createShader(type);
+  gl.shaderSource(shader, source);
+  gl.compileShader(shader);
+  if (!gl.getShaderParameter(shader, gl.COMPILE_STATUS)) throw new Error(gl.getShaderInfoLog(shader));
+  return shader;
+}
+
+function program(vertex, fragment) {
+  const p = gl.createProgram();
+  gl.attachShader(p, compile(gl.VERTEX_SHADER, vertex));
+  gl.attachShader(p, compile(gl.FRAGMENT_SHADER, fragment));
+  gl.linkProgram(p);
+  if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(p));
+  return p;
+}
+
+const meshProgram = program(`#version 300 es
+in vec3 position;
+uniform mat4 view;
+uniform mat4 projection;
+out vec3 eyeSpace;
+void main() {
+  vec4 relative = view * vec4(position, 1.0);
+  eyeSpace = relative.xyz;
+  gl_Position = projection * relative;
+}`, `#version 300 es
+precision highp float;
+in vec3 eyeSpace;
+uniform vec3 colour;
+uniform vec3 fogColour;
+uniform vec2 fogRange;
+out vec4 fragment;
+void main() {
+  float distance = length(eyeSpace); // per pixel: the ground is two triangles
+  float fog = clamp((distance - fogRange.x) / (fogRange.y - fogRange.x), 0.0, 1.0);
+  fragment = vec4(mix(colour, fogColour, fog), 1.0);
+}`);
+
+// The sky: a full-screen triangle coloured by each pixel's elevation above the horizon.
+const skyProgram = program(`#version 300 es
+const vec2 corners[3] = vec2[3](vec2(-1.0, -1.0), vec2(3.0, -1.0), vec2(-1.0, 3.0));
+out float ndcY;
+void main() {
+  ndcY = corners[gl_VertexID].y;
+  gl_Position = vec4(corners[gl_VertexID], 0.999, 1.0);
+}`, `#version 300 es
+precision highp float;
+in float ndcY;
+uniform float pitch;
+uniform float tanHalfFov;
+uniform vec3 top;
+uniform vec3 horizon;
+out vec4 fragment;
+void main() {
+  float elevation = pitch + atan(ndcY * tanHalfFov);
+  float height = clamp(elevation / 0.8, 0.0, 1.0);
+  fragment = vec4(mix(horizon, top, pow(height, 0.6)), 1.0);
+}`);
+
+const meshUniforms = Object.fromEntries(
+  ["view", "projection", "colour", "fogColour", "fogRange"].map((n) => [n, gl.getUniformLocation(meshProgram, n)]));
+const skyUniforms = Object.fromEntries(
+  ["pitch", "tanHalfFov", "top", "horizon"].map((n) => [n, gl.getUniformLocation(skyProgram, n)]));
+const skyVao = gl.createVertexArray();
+
+const rgb = (c) => c.map((v) => v / 255);
+
+function buildScene(data) {
+  const positionSlot = gl.getAttribLocation(meshProgram, "position");
+  const meshes = data.meshes.map((mesh) => {
+    const vao = gl.createVertexArray();
+    gl.bindVertexArray(vao);
+    const vertices = gl.createBuffer();
+    gl.bindBuffer(gl.ARRAY_BUFFER, vertices);
+    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(mesh.vertices), gl.STATIC_DRAW);
+    gl.enableVertexAttribArray(positionSlot);
+    gl.vertexAttribPointer(positionSlot, 3, gl.FLOAT, false, 0, 0);
+    const faces = gl.createBuffer();
+    gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, faces);
+    gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, new Uint32Array(mesh.faces), gl.STATIC_DRAW);
+    gl.bindVertexArray(null);
+    return { name: mesh.name, vao, count: mesh.faces.length, colour: rgb(mesh.colour), buffers: [vertices, faces] };
+  });
+  return {
+    meshes, light: data.light, sky: { top: rgb(data.sky.top), horizon: rgb(data.sky.horizon) },
+    fog: { colour: rgb(data.fog.colour), range: [data.fog.near, data.fog.far] },
+  };
+}
+
+function dropScene(old) {
+  for (const mesh of old.meshes) {
+    gl.deleteVertexArray(mesh.vao);
+    mesh.buffers.forEach((b) => gl.deleteBuffer(b));
+  }
+}
+
+async function loadScene(version) {
+  if (loadingVersion === version) return;
+  loadingVersion = version;
+  const response = await fetch(`/display/scene?token=${encodeURIComponent(token)}`, { cache: "no-store" });
+  if (!response.ok) throw new Error(`scene: HTTP ${response.status}`);
+  const data = await response.json();
+  if (loadingVersion !== version) return; // a newer version was asked for meanwhile
+  const old = scene;
+  scene = buildScene(data);
+  sceneVersion = version;
+  record.light = data.light;
+  if (old) dropScene(old);
+}
+
+// ------------------------------------------------------------------------ camera
+
+// The pose `dt` seconds after the sample, driving on the sample's arc (curvature r/v).
+function extrapolate(p, dt) {
+  const turn = p.yaw_rate * dt;
+  const chord = p.speed * dt * (Math.abs(turn) < 1e-9 ? 1.0 : Math.sin(0.5 * turn) / (0.5 * turn));
+  const direction = p.yaw + 0.5 * turn;
+  return { x: p.x + chord * Math.cos(direction), y: p.y + chord * Math.sin(direction), yaw: p.yaw + turn };
+}
+
+function cameraOf(pose) {
+  const c = Math.cos(pose.yaw), s = Math.sin(pose.yaw);
+  const [ex, ey, ez] = eyeLocal;
+  const eye = [pose.x + c * ex - s * ey, pose.y + s * ex + c * ey, ez];
+  const yaw = pose.yaw + (screen.yaw_offset_deg * Math.PI) / 180;
+  const pitch = -Math.atan2(0.5 * ez, LOOK_DISTANCE);
+  return { eye, yaw, pitch };
+}
+
+// Column-major view matrix of a camera at `eye` looking along (yaw, pitch), z up.
+function viewMatrix({ eye, yaw, pitch }) {
+  const f = [Math.cos(pitch) * Math.cos(yaw), Math.cos(pitch) * Math.sin(yaw), Math.sin(pitch)];
+  const r = [Math.sin(yaw), -Math.cos(yaw), 0.0]; // f × z, normalised
+  const u = [r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]];
+  const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+  return new Float32Array([
+    r[0], u[0], -f[0], 0,
+    r[1], u[1], -f[1], 0,
+    r[2], u[2], -f[2], 0,
+    -dot(r, eye), -dot(u, eye), dot(f, eye), 1,
+  ]);
+}
+
+function projection(aspect) {
+  const tanHalfWidth = Math.tan((screen.fov_deg * Math.PI) / 360);
+  const tanHalfHeight = tanHalfWidth / aspect;
+  const a = (FAR + NEAR) / (NEAR - FAR), b = (2 * FAR * NEAR) / (NEAR - FAR);
+  return {
+    tanHalfHeight,
+    matrix: new Float32Array([1 / tanHalfWidth, 0, 0, 0, 0, 1 / tanHalfHeight, 0, 0, 0, 0, a, -1, 0, 0, b, 0]),
+  };
+}
+
+// ------------------------------------------------------------------------ drawing
+
+function resize() {
+  const ratio = window.devicePixelRatio || 1;
+  const width = Math.max(1, Math.round(canvas.clientWidth * ratio));
+  const height = Math.max(1, Math.round(canvas.clientHeight * ratio));
+  if (canvas.width !== width || canvas.height !== height) {
+    canvas.width = width;
+    canvas.height = height;
+  }
+  gl.viewport(0, 0, width, height);
+  return width / height;
+}
+
+function draw(camera) {
+  const aspect = resize();
+  gl.clearColor(0, 0, 0, 1);
+  gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+  if (show !== "road" || !scene || !camera) return;
+  const lens = projection(aspect);
+  gl.disable(gl.DEPTH_TEST);
+  gl.useProgram(skyProgram);
+  gl.uniform1f(skyUniforms.pitch, camera.pitch);
+  gl.uniform1f(skyUniforms.tanHalfFov, lens.tanHalfHeight);
+  gl.uniform3fv(skyUniforms.top, scene.sky.top);
+  gl.uniform3fv(skyUniforms.horizon, scene.sky.horizon);
+  gl.bindVertexArray(skyVao);
+  gl.drawArrays(gl.TRIANGLES, 0, 3);
+
+  gl.useProgram(meshProgram);
+  gl.uniformMatrix4fv(meshUniforms.view, false, viewMatrix(camera));
+  gl.uniformMatrix4fv(meshUniforms.projection, false, lens.matrix);
+  gl.uniform3fv(meshUniforms.fogColour, scene.fog.colour);
+  gl.uniform2fv(meshUniforms.fogRange, scene.fog.range);
+  gl.enable(gl.DEPTH_TEST);
+  gl.depthFunc(gl.LEQUAL);
+  gl.enable(gl.CULL_FACE);
+  for (const mesh of scene.meshes) {
+    // The ground lies under everything: drawn first without depth, it can never show
+    // through the road far away; the markings are pulled towards the eye for the same reason.
+    const ground = mesh.name === "ground";
+    const marking = mesh.name.endsWith("_edge");
+    gl.depthMask(!ground);
+    if (marking) {
+      gl.enable(gl.POLYGON_OFFSET_FILL);
+      gl.polygonOffset(-2.0, -8.0);
+    }
+    gl.uniform3fv(meshUniforms.colour, mesh.colour);
+    gl.bindVertexArray(mesh.vao);
+    gl.drawElements(gl.TRIANGLES, mesh.count, gl.UNSIGNED_INT, 0);
+    if (marking) gl.disable(gl.POLYGON_OFFSET_FILL);
+  }
+  gl.depthMask(true);
+  gl.bindVertexArray(null);
+}
+
+function frame() {
+  requestAnimationFrame(frame);
+  let camera = null;
+  if (sample && screen) {
+    const at = now();
+    const dt = Math.min(Math.max((at - clockOffset) / 1000 - sample.t, 0), MAX_EXTRAPOLATION);
+    const pose = extrapolate(sample, dt);
+    camera = cameraOf(pose);
+    draw(camera);
+    if (sample.seq !== appliedSeq) {
+      appliedSeq = sample.seq;
+      if (record.applied.length < LOG_LIMIT) record.applied.push([sample.seq, now()]);
+    }
+    record.camera = { seq: sample.seq, t: sample.t, dt, pose, ...camera, show };
+    if (record.frameLog.length < LOG_LIMIT) record.frameLog.push([at, sample.seq]);
+  } else {
+    draw(null);
+  }
+  record.frames += 1;
+  if (scene && screen) record.ready = true;
+}
+
+// ------------------------------------------------------------------------ the feed
+
+function onPose(pose, arrival) {
+  const offset = arrival - pose.t * 1000;
+  const restarted = sample && pose.t < sample.t;
+  if (clockOffset === null || restarted || offset < clockOffset || offset - clockOffset > 500) {
+    clockOffset = offset;
+  } else {
+    clockOffset += CLOCK_RELAX;
+  }
+  sample = pose;
+  if (record.received.length < LOG_LIMIT) record.received.push([pose.seq, arrival, (pose.received ?? NaN) * 1000]);
+}
+
+function onSettings(message) {
+  show = message.show;
+  record.show = show;
+  if (message.scene_version !== sceneVersion) {
+    loadScene(message.scene_version).catch((err) => { record.error = String(err); loadingVersion = -1; });
+  }
+}
+
+function connect() {
+  const scheme = location.protocol === "https:" ? "wss" : "ws";
+  const query = `token=${encodeURIComponent(token)}${screenName ? `&screen=${encodeURIComponent(screenName)}` : ""}`;
+  const socket = new WebSocket(`${scheme}://${location.host}/display/ws?${query}`);
+  socket.onmessage = (event) => {
+    const arrival = now();
+    const message = JSON.parse(event.data);
+    if (message.type === "pose") onPose(message, arrival);
+    else if (message.type === "hello") {
+      screen = message.screen;
+      eyeLocal = message.eye;
+      record.screen = screen;
+      onSettings(message);
+    } else if (message.type === "settings") onSettings(message);
+  };
+  socket.onclose = () => setTimeout(connect, 1000);
+}
+
+if (!gl) {
+  record.error = "WebGL2 is not available";
+} else {
+  connect();
+  requestAnimationFrame(frame);
+}

@@ -1,0 +1,279 @@
+"""The participant screens in Debian's headless Chromium: only the road, three yaw-offset
+views of one pose, and a camera that follows a scripted state sequence frame by frame.
+
+The scripted states come from another process over real zenoh; the page's own log
+(``window.steerlabDisplay``) says which pose each animation frame drew. Screenshots go to
+``artifacts/screenshots/display_*.png``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from server_harness import free_port
+
+from backend.core.config import ZenohSettings
+from backend.viewer import ViewerOptions, ViewerServer, scene, start_viewer
+from backend.viewer.display import SCREENS
+from controller.road import load_road
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    # three screens are three pages of one browser: every page keeps drawing
+    "--disable-background-timer-throttling",
+    "--disable-renderer-backgrounding",
+    "--disable-backgrounding-occluded-windows",
+]
+WIDTH, HEIGHT = 640, 360
+SCREENSHOTS = Path(__file__).resolve().parents[3] / "artifacts" / "screenshots"
+READY = "() => window.steerlabDisplay && window.steerlabDisplay.ready"
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture
+def browser_context(tmp_path):
+    if not Path(CHROMIUM).exists():
+        pytest.fail("Chromium is missing: `make chromium` installs Debian's package")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            yield browser.new_context(viewport={"width": WIDTH, "height": HEIGHT})
+        finally:
+            browser.close()
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+
+
+def _wait(predicate, timeout: float = 60.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(0.1)
+
+
+def test_participant_page_shows_the_road_and_nothing_else(browser_context, replay_file):
+    path, _ = replay_file
+    viewer = start_viewer({"replay": path, "port": 0, "display_port": 0})
+    try:
+        viewer.seek(8.0)
+        display = viewer.display
+        page = browser_context.new_page()
+        page.goto(display.url("centre"))
+        page.wait_for_function(READY, timeout=90_000)
+        page.wait_for_timeout(500)
+        # The whole page is one canvas: no text, no buttons, no badge, no panel.
+        body = page.evaluate(
+            """() => ({
+              text: document.body.innerText.trim(),
+              elements: [...document.body.querySelectorAll('*')]
+                .filter((e) => e.tagName !== 'SCRIPT').map((e) => e.tagName),
+              canvas: [document.querySelector('canvas').clientWidth,
+                       document.querySelector('canvas').clientHeight],
+            })"""
+        )
+        assert body["text"] == ""
+        assert body["elements"] == ["CANVAS"]
+        assert body["canvas"] == [WIDTH, HEIGHT]
+        SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+        day = _pixels(page.screenshot(path=str(SCREENSHOTS / "display_centre.png")))
+        assert day[5, WIDTH // 2][2] > day[5, WIDTH // 2][0] + 40, "expected a blue sky on top"
+        road = day[HEIGHT - 6, WIDTH // 2 - 20 : WIDTH // 2 + 20].mean(axis=0)
+        assert np.ptp(road) < 20 and 40 < road.mean() < 90, f"expected asphalt, got {road}"
+
+        # Clicks, keys and drags on the page change nothing it shows.
+        before = page.evaluate("() => window.steerlabDisplay.camera")
+        page.mouse.move(100, 100)
+        page.mouse.down()
+        page.mouse.move(400, 200)
+        page.mouse.up()
+        page.keyboard.press("ArrowLeft")
+        page.mouse.wheel(0, 500)
+        page.wait_for_timeout(300)
+        after = page.evaluate("() => window.steerlabDisplay.camera")
+        assert after["eye"] == before["eye"] and after["yaw"] == before["yaw"]
+
+        # Only the control token changes what the screens show: the view token cannot.
+        client = httpx.Client(timeout=10.0)
+        put = {"json": {"light": "dusk"}}
+        assert client.get(display.control_url).status_code == 401
+        view_auth = {"Authorization": f"Bearer {display.tokens.view}"}
+        assert client.put(display.control_url, headers=view_auth, **put).status_code == 401
+        control = {"Authorization": f"Bearer {display.tokens.control}"}
+        bad = client.put(display.control_url, headers=control, json={"light": "noon"})
+        assert bad.status_code == 422 and "light" in bad.json()["detail"]
+        assert display.settings["light"] == "day"
+        assert client.put(display.control_url, headers=control, **put).json()["light"] == "dusk"
+        page.wait_for_function("() => window.steerlabDisplay.light === 'dusk'", timeout=60_000)
+        page.wait_for_timeout(500)
+        dusk = _pixels(page.screenshot(path=str(SCREENSHOTS / "display_dusk.png")))
+        assert dusk.mean() < 0.4 * day.mean(), "dusk should be far darker than day"
+        blank = client.put(display.control_url, headers=control, json={"show": "blank"})
+        assert blank.json()["show"] == "blank"
+        page.wait_for_function("() => window.steerlabDisplay.camera.show === 'blank'")
+        page.wait_for_timeout(300)
+        assert _pixels(page.screenshot()).max() < 10, "a blank screen is black"
+
+        # Without the view token there is nothing to see.
+        base = display.url("centre").split("?")[0]
+        assert client.get(base).status_code == 403
+        assert client.get(f"{base}?token=wrong").status_code == 403
+        assert client.get(base.replace("/display", "/display/scene")).status_code == 403
+        assert client.get(f"{base}?screen=rear&token={display.tokens.view}").status_code == 404
+    finally:
+        viewer.stop()
+
+
+def test_three_screens_show_yaw_offset_views_of_one_pose(browser_context, replay_file):
+    path, _ = replay_file
+    viewer = start_viewer({"replay": path, "port": 0, "display_port": 0})
+    try:
+        viewer.seek(12.0)
+        pages = {}
+        for screen in SCREENS:
+            page = browser_context.new_page()
+            page.goto(viewer.display.url(screen.name))
+            pages[screen.name] = page
+        for page in pages.values():
+            page.wait_for_function(READY, timeout=90_000)
+        _wait(lambda: viewer.frame is not None and viewer.frame.t >= 11.99, what="the seek")
+        f = viewer.frame
+        images = {}
+        for screen in SCREENS:
+            page = pages[screen.name]
+            page.wait_for_function(
+                f"() => Math.abs(window.steerlabDisplay.camera.t - {f.t}) < 1e-9", timeout=30_000
+            )
+            camera = page.evaluate("() => window.steerlabDisplay.camera")
+            expected = scene.screen_view(f.x, f.y, f.yaw, math.radians(screen.yaw_offset_deg))
+            assert camera["dt"] == 0.0 or camera["pose"]["x"] == pytest.approx(f.x, abs=1e-9)
+            np.testing.assert_allclose(camera["eye"], expected.eye, atol=1e-6)
+            assert camera["yaw"] == pytest.approx(expected.yaw, abs=1e-9)
+            assert camera["pitch"] == pytest.approx(expected.pitch, abs=1e-9)
+            SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+            shot = SCREENSHOTS / f"display_{screen.name}.png"
+            images[screen.name] = _pixels(page.screenshot(path=str(shot)))
+        # The centre looks down the road; the side screens see the verge and sky of each side.
+        assert np.abs(images["left"] - images["centre"]).mean() > 5
+        assert np.abs(images["right"] - images["centre"]).mean() > 5
+    finally:
+        viewer.stop()
+
+
+SCRIPT = textwrap.dedent(
+    """
+    import sys, time
+    import zenoh
+    from backend.core.config import ZenohSettings
+    from controller.messages import VehicleState
+    from controller.road import load_road
+    from controller.zenoh_session import key, make_config
+
+    rig, listen, connect, seconds = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+    road = load_road("test_short")
+    settings = ZenohSettings(listen=[listen], connect=[connect])
+
+    def state(seq, t, speed):
+        s = 420.0 + 25.0 * min(t, seconds)
+        return VehicleState(seq=seq, t=t, s=s, lateral_offset=0.2, heading_error=0.01,
+                            speed=speed, yaw_rate=speed * float(road.curvature_at(s)),
+                            road_curvature=float(road.curvature_at(s)), lane_width=3.0,
+                            steering_wheel_angle=0.0)
+
+    with zenoh.open(make_config(settings)) as session:
+        states = session.declare_publisher(key(rig, "vehicle/state"))
+        time.sleep(1.5)
+        started = time.monotonic()
+        seq = 0
+        while (t := time.monotonic() - started) < seconds:
+            states.put(state(seq, t, 25.0).to_bytes())
+            seq += 1
+            time.sleep(0.002)
+        last = state(seq, seconds, 0.0)  # the car stops: nothing left to extrapolate
+        for _ in range(300):
+            states.put(last.to_bytes())
+            time.sleep(0.005)
+        print(seq, flush=True)
+    """
+)
+
+
+def test_camera_follows_a_scripted_state_sequence_frame_by_frame(browser_context, tmp_path):
+    rig = f"displaytest{free_port()}"
+    viewer_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    script_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    viewer = ViewerServer(
+        ViewerOptions(
+            port=0,
+            display_port=0,
+            rig=rig,
+            road="test_short",
+            zenoh=ZenohSettings(listen=[viewer_endpoint], connect=[script_endpoint]),
+        )
+    )
+    try:
+        page = browser_context.new_page()
+        page.goto(viewer.display.url("centre"))
+        page.wait_for_function("() => window.steerlabDisplay.screen !== null", timeout=90_000)
+        script = tmp_path / "script.py"
+        script.write_text(SCRIPT)
+        publisher = subprocess.run(
+            [sys.executable, str(script), rig, script_endpoint, viewer_endpoint, "3.0"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert publisher.returncode == 0, publisher.stderr
+        last_seq = int(publisher.stdout.split()[-1])
+        page.wait_for_function(
+            f"() => (window.steerlabDisplay.camera || {{}}).seq === {last_seq}",
+            timeout=30_000,
+        )
+        page.wait_for_timeout(300)
+        log = page.evaluate(
+            """() => { const r = window.steerlabDisplay;
+                       return {received: r.received, frames: r.frameLog, camera: r.camera}; }"""
+        )
+    finally:
+        viewer.stop()
+    received = np.array([row[:2] for row in log["received"]], dtype=float)
+    frames = np.array(log["frames"], dtype=float)
+    assert len(received) > 20 and len(frames) > 20, "too few poses or frames to judge"
+    assert np.all(np.diff(received[:, 0]) >= 0), "poses arrived out of order"
+    assert np.all(np.diff(frames[:, 1]) >= 0), "a frame drew an older pose than the one before"
+    # Within one frame: the first frame after a pose arrived draws that pose or a newer one.
+    first_after = np.searchsorted(frames[:, 0], received[:, 1], side="left")
+    inside = first_after < len(frames)
+    assert np.all(frames[first_after[inside], 1] >= received[inside, 0])
+    # The final state, held still, is where the camera rests, exactly.
+    road = load_road("test_short")
+    s_final = 420.0 + 25.0 * 3.0
+    x, y, heading = road.pose(s_final, 0.2)
+    expected = scene.screen_view(float(x), float(y), float(heading) + 0.01)
+    camera = log["camera"]
+    np.testing.assert_allclose(camera["eye"], expected.eye, atol=1e-6)
+    assert camera["yaw"] == pytest.approx(expected.yaw, abs=1e-9)
