@@ -46,6 +46,7 @@ import zenoh
 from backend.core.config import ZenohSettings
 from backend.viewer import scene
 from backend.viewer.access import Tokens
+from controller.drive import DriveSpec
 from controller.messages import TrialCommand, VehicleState
 from controller.road import load_road
 from controller.zenoh_session import TRIAL_COMMAND, VEHICLE_STATE, health_key, key, make_config
@@ -336,9 +337,7 @@ def main() -> int:
                 "start",
                 trial_id="bench-display",
                 participant="bench",
-                condition="MAN",
-                lane_width=3.0,
-                kind="test",
+                drive=DriveSpec(law="man", lane_width=3.0, kind="test"),
                 duration=3 * args.seconds + 120,
             )
             session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())
