@@ -47,6 +47,7 @@ def weaving_trial(
             "steering_wheel_rate": np.zeros_like(t),
             "driver_torque": np.zeros_like(t),
             "guidance_torque": -0.4 * np.sin(0.5 * t),
+            "safety_flags": np.zeros_like(t),
             "tlc": np.full_like(t, 2.5),
             "segment": road.segment_index(s),
             "section": road.section_at(s),
