@@ -285,8 +285,8 @@ StatsQueryDep = Annotated[StatsQuery, Depends(stats_query)]
 def _study_trials(request: Request, db: Session, study_id: int):
     import pandas as pd
 
-    from backend.api.routes.exports import trial_rows
     from backend.api.routes.studies import get_study
+    from backend.study_data import trial_rows
 
     study = get_study(db, study_id)
     return study, pd.DataFrame(trial_rows(study))
@@ -393,7 +393,7 @@ def _questionnaire_summary(db: Session, study, lane_width: float) -> dict[str, A
     import pandas as pd
 
     from backend.analysis.questionnaires import questionnaire_summary, score_questionnaires
-    from backend.api.routes.exports import answer_rows
+    from backend.study_data import answer_rows
 
     conditions = list(sessions.study_protocol(study).laws)
     raw = pd.DataFrame(answer_rows(db, study))
@@ -553,7 +553,7 @@ def statistics_wide(
 
     from backend.analysis import interchange
     from backend.analysis.questionnaires import score_questionnaires
-    from backend.api.routes.exports import answer_rows
+    from backend.study_data import answer_rows
 
     if fmt not in ("csv", "sav", "codebook.csv"):
         raise HTTPException(status.HTTP_404_NOT_FOUND, "the wide table comes as csv or sav")

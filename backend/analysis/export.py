@@ -213,7 +213,7 @@ def build_bundle_folder(
     from backend.analysis import figures as figs
     from backend.analysis import questionnaires as q
     from backend.analysis.measures import measures_table, samples_table
-    from backend.commands.analyze import main as analyze_main
+    from backend.analysis.pipeline import analyze_folder
 
     if telemetry_format not in ("parquet", "csv"):
         raise ValueError(f"telemetry_format must be 'parquet' or 'csv', got {telemetry_format!r}")
@@ -298,7 +298,7 @@ def build_bundle_folder(
     # Statistics exactly as `steerlab analyze` makes them from the bundled measures.csv.
     statistics_error = None
     try:
-        analyze_main(
+        analyze_folder(
             out / "measures.csv",
             out / "stats",
             alpha=settings.alpha,

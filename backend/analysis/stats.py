@@ -717,9 +717,9 @@ def _not_testable(base: dict, method: str, error: Exception) -> dict:
     }
 
 
-def _paper_rank_anova(data, ranked, dv, within, subject, levels, alpha):
-    res = anova_oneway(ranked, dv, within, conditions=levels).iloc[0]
-    omnibus = {
+def _f_fields(res) -> dict:
+    """The `anova.csv` fields of an F test's result row (`df1, df2, F, p, np2`)."""
+    return {
         "df1": res.df1,
         "df2": res.df2,
         "F": res.F,
@@ -730,6 +730,10 @@ def _paper_rank_anova(data, ranked, dv, within, subject, levels, alpha):
         "effect_size": res.np2,
         "apa": apa_f(res.df1, res.df2, res.F, res.p),
     }
+
+
+def _paper_rank_anova(data, ranked, dv, within, subject, levels, alpha):
+    omnibus = _f_fields(anova_oneway(ranked, dv, within, conditions=levels).iloc[0])
     tukey = tukey_hsd(ranked, dv, within, conditions=levels, alpha=alpha)
     pairs = [
         {
@@ -746,19 +750,7 @@ def _paper_rank_anova(data, ranked, dv, within, subject, levels, alpha):
 
 def _rm_anova_ranks(data, ranked, dv, within, subject, levels, alpha):
     res = rm_anova(ranked, dv, within, subject, conditions=levels).iloc[0]
-    omnibus = {
-        "df1": res.df1,
-        "df2": res.df2,
-        "F": res.F,
-        "statistic_name": "F",
-        "statistic": res.F,
-        "p": res.p,
-        "effect_size_name": "partial_eta2",
-        "effect_size": res.np2,
-        "epsilon": res.epsilon,
-        "p_corrected": res.p_gg,
-        "apa": apa_f(res.df1, res.df2, res.F, res.p),
-    }
+    omnibus = {**_f_fields(res), "epsilon": res.epsilon, "p_corrected": res.p_gg}
     paired = pairwise_paired(ranked, dv, within, subject, conditions=levels, test="t", alpha=alpha)
     return omnibus, [{**row, "statistic_name": "t"} for row in paired.to_dict("records")]
 

@@ -7,11 +7,11 @@ import pytest
 from sqlalchemy import select
 
 from backend.analysis.measures import measures_table
-from backend.api.routes.exports import trial_rows
 from backend.core.config import Settings
 from backend.db import make_engine, make_session_factory, session_scope, upgrade_database
 from backend.demo import DEMO_STUDY_NAME, demo_needed, import_cohort, simulate_cohort
 from backend.models import Study
+from backend.study_data import trial_rows
 
 
 @pytest.fixture

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from frames import law_inputs
 
 from backend.analysis import figures, measures, stats, tables
 from backend.cli import main as cli_main
@@ -52,14 +53,7 @@ def test_simulate_drives_each_law_with_its_parameters_at_the_protocol_speed(stud
         assert meta["condition"] == row.condition and meta["drive"]["law"] == row.law
         assert frame["speed"].max() == pytest.approx(SPEED, rel=1e-3)
         moving = frame[frame["speed"] > 1.0]
-        state = (
-            moving["lateral_offset"].to_numpy(),
-            moving["heading_error"].to_numpy(),
-            moving["speed"].to_numpy(),
-            (moving["yaw_rate"] / moving["speed"]).to_numpy(),
-            moving["road_curvature"].to_numpy(),
-            3.0,
-        )
+        state = law_inputs(moving, 3.0)
         gain = meta["drive"]["parameters"].get("gain", 0.3)
         expected = guidance_torque(row.law, *state, tlc_params=TlcGuidanceParams(gain=gain))
         np.testing.assert_allclose(moving["guidance_torque"], expected, rtol=1e-12, atol=1e-12)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from frames import law_inputs
 from server_harness import Api, Rig, Server
 from test_server_rig_integration import Tablet, drive, rig_ready, vdl_for, wait_for
 
@@ -86,14 +87,7 @@ def test_four_conditions_at_100_kmh_on_a_real_rig(tmp_path: Path) -> None:
             assert frame["speed"].iloc[-1] == pytest.approx(SPEED, rel=2e-3)
             assert frame["speed"].max() < SPEED * 1.002
             moving = frame[frame["speed"] > 5.0]
-            state = (
-                moving["lateral_offset"].to_numpy(),
-                moving["heading_error"].to_numpy(),
-                moving["speed"].to_numpy(),
-                (moving["yaw_rate"] / moving["speed"]).to_numpy(),
-                moving["road_curvature"].to_numpy(),
-                3.0,
-            )
+            state = law_inputs(moving, 3.0)
             doubled = guidance_torque("tlc", *state, tlc_params=TlcGuidanceParams(gain=0.6))
             plain = guidance_torque("tlc", *state)
             recorded = moving["guidance_torque"].to_numpy()

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from frames import law_inputs
 
 from controller.drive import DriveSpec
 from controller.driver import DriverParams, draw_cohort
@@ -112,14 +113,7 @@ def test_drives_of_one_law_with_other_parameters_get_their_own_torque():
     frames = simulate_batch(specs, SHORT, duration=30.0)
     for spec, frame in zip(specs, frames, strict=True):
         moving = frame[frame["speed"] > 1.0]
-        state = (
-            moving["lateral_offset"].to_numpy(),
-            moving["heading_error"].to_numpy(),
-            moving["speed"].to_numpy(),
-            (moving["yaw_rate"] / moving["speed"]).to_numpy(),
-            moving["road_curvature"].to_numpy(),
-            3.0,
-        )
+        state = law_inputs(moving, 3.0)
         expected = guidance_torque("tlc", *state, tlc_params=spec.drive.tlc_params)
         np.testing.assert_allclose(moving["guidance_torque"], expected, rtol=1e-12, atol=1e-12)
         plain = guidance_torque("tlc", *state)

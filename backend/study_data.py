@@ -1,0 +1,117 @@
+"""A study's data as analysis tables, assembled from the database once for every caller.
+
+The trials table (every trial with a kept run: the finished one, or the accepted partial
+one, with the law its run was sent), the raw questionnaire answers in long format, the
+participants, and the ``backend.analysis.export.StudyData`` of the export bundle. The
+export routes, the statistics pages and the CLI all read a study through these functions;
+none builds its own tables.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from backend import sessions
+from backend.models import QuestionnaireResponse, Study
+
+
+def trial_rows(study: Study) -> list[dict[str, Any]]:
+    """One row per trial with a kept run: participant, condition, lane_width, kind, file,
+    law (the drive the run was sent), …"""
+    laws = sessions.study_protocol(study).laws
+    rows = []
+    for participant in sorted(study.participants, key=lambda p: p.id):
+        ps = participant.session
+        for trial in ps.trials:
+            kept = [r for r in trial.runs if r.status == "finished"]
+            if not kept and trial.status == "ended_early":
+                kept = [r for r in trial.runs if r.status == "ended_early"]
+            if not kept or kept[-1].telemetry_path is None:
+                continue
+            run = kept[-1]
+            rows.append(
+                {
+                    "participant": participant.code,
+                    "condition": trial.condition,
+                    "lane_width": trial.lane_width,
+                    "kind": trial.kind,
+                    "file": run.telemetry_path,
+                    "law": (run.drive or {}).get("law", laws[trial.condition]),
+                    "sequence": participant.sequence_index,
+                    "block": trial.block,
+                    "trial": trial.index,
+                    "ended_early": run.status != "finished",
+                    "rows": run.rows,
+                    "session_state": ps.state,
+                }
+            )
+    return rows
+
+
+def answer_rows(db, study: Study) -> list[dict[str, Any]]:
+    """Raw answers, one row per item (the analysis' long format)."""
+    rows = []
+    for participant in sorted(study.participants, key=lambda p: p.id):
+        ps = participant.session
+        trials = {t.id: t for t in ps.trials}
+        responses = (
+            db.query(QuestionnaireResponse)
+            .filter(QuestionnaireResponse.session_id == ps.id)
+            .order_by(QuestionnaireResponse.id)
+        )
+        for response in responses:
+            trial = trials[response.trial_id]
+            for item, value in response.answers.items():
+                rows.append(
+                    {
+                        "participant": participant.code,
+                        "condition": trial.condition,
+                        "lane_width": trial.lane_width,
+                        "kind": trial.kind,
+                        "trial": trial.index,
+                        "questionnaire": response.questionnaire,
+                        "item": item,
+                        "value": value,
+                        "submitted_at": response.submitted_at.isoformat(),
+                    }
+                )
+    return rows
+
+
+def participant_rows(study: Study) -> list[dict[str, Any]]:
+    """One row per participant: code, sequence, demographics, session state."""
+    return [
+        {
+            "participant": p.code,
+            "sequence": p.sequence_index,
+            "age": p.age,
+            "gender": p.gender,
+            "licence_years": p.licence_years,
+            "state": p.session.state,
+            "stop_reason": p.session.stop_reason,
+        }
+        for p in sorted(study.participants, key=lambda p: p.id)
+    ]
+
+
+def study_data(db, study: Study, data_dir: Path, protocol_file: Path, exported_by: str):
+    """The study as ``backend.analysis.export.StudyData`` (``protocol_file``: the snapshot
+    the study ran, written by the caller); ValueError when nothing is recorded yet."""
+    import pandas as pd
+
+    from backend.analysis.export import StudyData
+
+    trials = trial_rows(study)
+    if not trials:
+        raise ValueError("the study has no recorded trials to export yet")
+    answers = answer_rows(db, study)
+    return StudyData(
+        trials=pd.DataFrame(trials),
+        telemetry_dir=data_dir,
+        participants=pd.DataFrame(participant_rows(study)),
+        questionnaires=pd.DataFrame(answers) if answers else None,
+        protocol=protocol_file,
+        name=f"study{study.id}",
+        metadata={"study": study.name, "exported_by": exported_by},
+    )
