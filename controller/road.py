@@ -1,9 +1,11 @@
-"""Roads as geometry: a chain of straights and circular arcs with exact, vectorised queries.
+"""Roads as geometry: a chain of straights, circular arcs and clothoids with exact queries.
 
-A road is a declarative list of segments (a straight of length L, or an arc of length L
-and radius R bending left or right) joined with continuous position and heading, read from
-``data/roads/<name>.yaml`` by :func:`load_road` and validated. The lane width is not part of
-the road: it is a parameter of the trial (3 m normal, 5 m wide in the paper).
+A road is a declarative list of segments (a straight of length L, an arc of length L and
+radius R bending left or right, or a clothoid of length L whose curvature changes linearly
+from ``curvature_start`` to ``curvature_end``, as OpenDRIVE's spirals) joined with
+continuous position and heading, read from ``data/roads/<name>.yaml`` by :func:`load_road`
+and validated. The lane width is not part of the road: it is a parameter of the trial
+(3 m normal, 5 m wide in the paper).
 
 Lane coordinates (science.md): ``s`` [m] along the lane centre and ``lateral_offset`` [m]
 from it, positive to the left; curvatures are positive when the road bends left. Every
@@ -14,9 +16,14 @@ Before the start and after the end of the road, the first and the last segment a
 continued (a straight stays straight, an arc stays on its circle), so that a vehicle that
 rolls a little beyond the end still has lane coordinates.
 
-The scalar kernels (``centre_pose``, ``curvature_of``) are numba-compiled so that the
-simulation's hot loop can call them; the ``Road`` methods are thin vectorised wrappers of
-the same functions.
+The scalar kernels (``centre_pose``, ``curvature_of``, ``segment_curvature``) are
+numba-compiled so that the simulation's hot loop can call them; the ``Road`` methods are
+thin vectorised wrappers of the same functions. The kernels take the road's
+:attr:`Road.kernel_arrays`, whose curvature table holds the curvature at each segment's
+start followed by each segment's curvature rate dκ/ds (0 for straights and arcs). Straights
+and arcs keep their closed forms; a clothoid's position is the Fresnel-type integral of its
+heading, by composite 8-point Gauss-Legendre quadrature with panels that turn at most
+0.25 rad (error below 1e-15 of the length, checked against scipy's Fresnel integrals).
 """
 
 from __future__ import annotations
@@ -45,31 +52,52 @@ class SegmentSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    type: Literal["straight", "arc"]
+    type: Literal["straight", "arc", "clothoid"]
     length: float = Field(gt=0.0)
     """Length along the lane centre [m]."""
     radius: float | None = Field(default=None, gt=0.0)
     """Radius of the lane centre [m] (arcs only)."""
     direction: Literal["left", "right"] | None = None
     """Which way an arc bends (arcs only)."""
+    curvature_start: float | None = Field(default=None, allow_inf_nan=False)
+    """Curvature at the clothoid's start [1/m], + left (clothoids only)."""
+    curvature_end: float | None = Field(default=None, allow_inf_nan=False)
+    """Curvature at the clothoid's end [1/m], + left (clothoids only)."""
     section: Literal["straight", "curve", "winding"] | None = None
-    """Section kind; default "straight" for straights and "curve" for arcs."""
+    """Section kind; default "straight" for straights, "curve" for arcs and clothoids."""
 
     @model_validator(mode="after")
-    def _arc_fields(self) -> SegmentSpec:
-        if self.type == "arc" and (self.radius is None or self.direction is None):
-            raise ValueError("an arc needs both radius and direction")
-        if self.type == "straight" and (self.radius is not None or self.direction is not None):
-            raise ValueError("a straight has no radius or direction")
+    def _shape_fields(self) -> SegmentSpec:
+        arc = self.radius is not None or self.direction is not None
+        clothoid = self.curvature_start is not None or self.curvature_end is not None
+        if self.type == "arc" and (self.radius is None or self.direction is None or clothoid):
+            raise ValueError("an arc needs radius and direction (and no clothoid curvatures)")
+        if self.type == "straight" and (arc or clothoid):
+            raise ValueError("a straight has no radius, direction or curvatures")
+        if self.type == "clothoid" and (
+            self.curvature_start is None or self.curvature_end is None or arc
+        ):
+            raise ValueError(
+                "a clothoid needs curvature_start and curvature_end (and no radius or direction)"
+            )
         return self
 
     @property
     def curvature(self) -> float:
-        """Signed curvature [1/m], + left."""
+        """Signed curvature at the segment's start [1/m], + left."""
         if self.type == "straight":
             return 0.0
+        if self.type == "clothoid":
+            return float(self.curvature_start)
         sign = 1.0 if self.direction == "left" else -1.0
         return sign / float(self.radius)
+
+    @property
+    def curvature_rate(self) -> float:
+        """dκ/ds along the segment [1/m²] (0 but for clothoids)."""
+        if self.type != "clothoid":
+            return 0.0
+        return (float(self.curvature_end) - float(self.curvature_start)) / self.length
 
     @property
     def section_name(self) -> str:
@@ -118,29 +146,76 @@ def segment_near(s, hint, starts):
 
 
 @njit(cache=True)
+def segment_curvature(s, i, starts, curvatures):
+    """Road curvature [1/m] at ``s`` [m] on segment ``i`` (``curvatures``: the curvature table)."""
+    rate = curvatures[starts.shape[0] - 1 + i]
+    k = curvatures[i]
+    return k if rate == 0.0 else k + rate * (s - starts[i])
+
+
+@njit(cache=True)
 def curvature_of(s, starts, curvatures):
-    """Road curvature [1/m] at ``s`` [m]: piecewise constant over segments."""
-    return curvatures[segment_of(s, starts)]
+    """Road curvature [1/m] at ``s`` [m]: constant on straights and arcs, linear on clothoids."""
+    return segment_curvature(s, segment_of(s, starts), starts, curvatures)
+
+
+# 8-point Gauss-Legendre nodes and weights on [-1, 1] (constants of the compiled kernels).
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
+_PANEL_TURN = 0.25
+"""Largest heading change [rad] bound per quadrature panel of a clothoid."""
+
+
+@njit(cache=True)
+def clothoid_offset(u, heading, curvature, rate):
+    """∫₀ᵘ (cos, sin)(heading + κ·t + ½·κ'·t²) dt [m]: the displacement along a clothoid.
+
+    Composite 8-point Gauss-Legendre over panels on which the heading changes by at most
+    ``_PANEL_TURN``; the integrand is entire, so the error is below 1e-15 relative.
+    """
+    bound = abs(curvature * u) + 0.5 * abs(rate) * u * u
+    panels = 1 + int(bound / _PANEL_TURN)
+    width = u / panels
+    dx = 0.0
+    dy = 0.0
+    for p in range(panels):
+        centre = (p + 0.5) * width
+        for j in range(8):
+            t = centre + 0.5 * width * _GL_NODES[j]
+            angle = heading + t * (curvature + 0.5 * rate * t)
+            dx += _GL_WEIGHTS[j] * math.cos(angle)
+            dy += _GL_WEIGHTS[j] * math.sin(angle)
+    return 0.5 * width * dx, 0.5 * width * dy
+
+
+@njit(cache=True)
+def segment_pose(u, i, starts, curvatures, x0, y0, h0):
+    """World ``(x, y, heading)`` of the centre point ``u`` [m] into segment ``i``.
+
+    Along a straight or arc that starts at (x0, y0) with heading h0 and has curvature k,
+    the point is the chord of length 2·sin(k·u/2)/k at angle h0 + k·u/2 (exact, and well
+    conditioned as k → 0); along a clothoid it is :func:`clothoid_offset`.
+    """
+    k = curvatures[i]
+    rate = curvatures[starts.shape[0] - 1 + i]
+    if rate != 0.0:
+        dx, dy = clothoid_offset(u, h0[i], k, rate)
+        return x0[i] + dx, y0[i] + dy, h0[i] + u * (k + 0.5 * rate * u)
+    turn = k * u
+    chord = u if turn == 0.0 else 2.0 * math.sin(0.5 * turn) / k
+    mid = h0[i] + 0.5 * turn
+    return x0[i] + chord * math.cos(mid), y0[i] + chord * math.sin(mid), h0[i] + turn
 
 
 @njit(cache=True)
 def centre_pose(s, lateral_offset, starts, curvatures, x0, y0, h0):
-    """World ``(x, y, heading)`` of the point ``lateral_offset`` [m] left of the centre at ``s``.
-
-    Along a segment that starts at (x0, y0) with heading h0 and has curvature k, the centre
-    point at distance u is the chord of length 2·sin(k·u/2)/k at angle h0 + k·u/2 (exact,
-    and well conditioned as k → 0, where it becomes the straight line).
-    """
+    """World ``(x, y, heading)`` of the point ``lateral_offset`` [m] left of the centre at ``s``."""
     i = segment_of(s, starts)
-    u = s - starts[i]
-    k = curvatures[i]
-    turn = k * u
-    heading = h0[i] + turn
-    chord = u if turn == 0.0 else 2.0 * math.sin(0.5 * turn) / k
-    mid = h0[i] + 0.5 * turn
-    x = x0[i] + chord * math.cos(mid) - lateral_offset * math.sin(heading)
-    y = y0[i] + chord * math.sin(mid) + lateral_offset * math.cos(heading)
-    return x, y, heading
+    x, y, heading = segment_pose(s - starts[i], i, starts, curvatures, x0, y0, h0)
+    return (
+        x - lateral_offset * math.sin(heading),
+        y + lateral_offset * math.cos(heading),
+        heading,
+    )
 
 
 @njit(cache=True)
@@ -155,8 +230,53 @@ def _poses(s, lateral_offset, starts, curvatures, x0, y0, h0):
 
 
 @njit(cache=True)
+def _project_clothoid(px, py, i, starts, curvatures, x0, y0, h0):
+    """(u, lateral offset) of a world point beside clothoid segment i: Newton on the foot.
+
+    The foot point u makes the offset p − c(u) normal to the tangent t(u):
+    g(u) = (p − c)·t = 0, g'(u) = −1 + κ(u)·(p − c)·n. It starts from the nearest of 17
+    samples along the segment, so it finds the foot beside the segment for points within
+    the radius of curvature; it gives up (with u off the segment) when u runs farther than a
+    segment length away.
+    """
+    length = starts[i + 1] - starts[i]
+    best_u = 0.0
+    best = math.inf
+    for j in range(17):
+        u = length * j / 16.0
+        cx, cy, _ = segment_pose(u, i, starts, curvatures, x0, y0, h0)
+        distance = (px - cx) ** 2 + (py - cy) ** 2
+        if distance < best:
+            best = distance
+            best_u = u
+    u = best_u
+    rate = curvatures[starts.shape[0] - 1 + i]
+    lateral = 0.0
+    for _ in range(60):
+        cx, cy, heading = segment_pose(u, i, starts, curvatures, x0, y0, h0)
+        ch = math.cos(heading)
+        sh = math.sin(heading)
+        along = (px - cx) * ch + (py - cy) * sh
+        lateral = -(px - cx) * sh + (py - cy) * ch
+        slope = -1.0 + (curvatures[i] + rate * u) * lateral
+        if slope > -1e-3:
+            break  # at or beyond the centre of curvature: no foot here
+        step = along / slope
+        u -= step
+        if not -length <= u <= 2.0 * length:
+            break  # running off the segment: the point is not beside it
+        if abs(step) <= 1e-13 * (1.0 + abs(u)):
+            cx, cy, heading = segment_pose(u, i, starts, curvatures, x0, y0, h0)
+            lateral = -(px - cx) * math.sin(heading) + (py - cy) * math.cos(heading)
+            break
+    return u, lateral
+
+
+@njit(cache=True)
 def _project(px, py, i, starts, curvatures, x0, y0, h0):
     """Lane coordinates (u within segment i [m], lateral offset [m]) of a world point."""
+    if curvatures[starts.shape[0] - 1 + i] != 0.0:
+        return _project_clothoid(px, py, i, starts, curvatures, x0, y0, h0)
     k = curvatures[i]
     ch = math.cos(h0[i])
     sh = math.sin(h0[i])
@@ -197,8 +317,9 @@ def _local(px, py, starts, curvatures, x0, y0, h0):
             length = starts[i + 1] - starts[i]
             tol = 1e-9 * (1.0 + length)
             inside = (u >= -tol or i == 0) and (u <= length + tol or i == n_seg - 1)
-            if curvatures[i] != 0.0 and abs(r) >= abs(1.0 / curvatures[i]):
-                inside = False  # beyond the arc's centre: not beside this segment
+            k = segment_curvature(starts[i] + u, i, starts, curvatures)
+            if k != 0.0 and abs(r) * abs(k) >= 1.0:
+                inside = False  # beyond the centre of curvature: not beside this segment
             if inside and abs(r) < best:
                 best = abs(r)
                 s_out[j] = starts[i] + u
@@ -211,13 +332,14 @@ def _local(px, py, starts, curvatures, x0, y0, h0):
 
 @dataclass(frozen=True)
 class Road:
-    """A chain of straights and arcs; build with :meth:`from_spec` or :func:`load_road`."""
+    """A chain of straights, arcs and clothoids; build with :meth:`from_spec` or
+    :func:`load_road`."""
 
     name: str
     starts: np.ndarray = field(repr=False)
     """Arc length at the start of each segment, plus the road length at the end [m]."""
     curvatures: np.ndarray = field(repr=False)
-    """Signed curvature of each segment [1/m], + left."""
+    """Signed curvature at the start of each segment [1/m], + left."""
     start_x: np.ndarray = field(repr=False)
     """World x of each segment's start [m]."""
     start_y: np.ndarray = field(repr=False)
@@ -227,6 +349,19 @@ class Road:
     section_codes: np.ndarray = field(repr=False)
     """Index into :data:`SECTIONS` of each segment."""
     description: str = ""
+    curvature_rates: np.ndarray | None = field(default=None, repr=False)
+    """dκ/ds of each segment [1/m²] (0 but on clothoids); None = all 0."""
+    curvature_table: np.ndarray = field(init=False, repr=False)
+    """``curvatures`` followed by ``curvature_rates``: the kernels' curvature argument."""
+
+    def __post_init__(self) -> None:
+        rates = self.curvature_rates
+        if rates is None:
+            rates = np.zeros_like(self.curvatures)
+            object.__setattr__(self, "curvature_rates", rates)
+        table = np.concatenate([self.curvatures, rates])
+        table.setflags(write=False)
+        object.__setattr__(self, "curvature_table", table)
 
     @classmethod
     def from_spec(cls, spec: RoadSpec) -> Road:
@@ -234,23 +369,22 @@ class Road:
         n = len(spec.segments)
         starts = np.zeros(n + 1)
         curvatures = np.zeros(n)
+        rates = np.zeros(n)
         xs, ys, hs = np.zeros(n), np.zeros(n), np.zeros(n)
         codes = np.zeros(n, dtype=np.int64)
+        for i, segment in enumerate(spec.segments):
+            starts[i + 1] = starts[i] + segment.length
+            curvatures[i] = segment.curvature
+            rates[i] = segment.curvature_rate
+            codes[i] = SECTIONS.index(segment.section_name)
+        table = np.concatenate([curvatures, rates])
         x, y, heading = spec.start_x, spec.start_y, spec.start_heading
         for i, segment in enumerate(spec.segments):
-            k = segment.curvature
-            starts[i + 1] = starts[i] + segment.length
-            curvatures[i] = k
             xs[i], ys[i], hs[i] = x, y, heading
-            codes[i] = SECTIONS.index(segment.section_name)
-            turn = k * segment.length
-            chord = segment.length if turn == 0.0 else 2.0 * math.sin(0.5 * turn) / k
-            x += chord * math.cos(heading + 0.5 * turn)
-            y += chord * math.sin(heading + 0.5 * turn)
-            heading += turn
-        for array in (starts, curvatures, xs, ys, hs, codes):
+            x, y, heading = segment_pose(segment.length, i, starts, table, xs, ys, hs)
+        for array in (starts, curvatures, rates, xs, ys, hs, codes):
             array.setflags(write=False)
-        return cls(spec.name, starts, curvatures, xs, ys, hs, codes, spec.description)
+        return cls(spec.name, starts, curvatures, xs, ys, hs, codes, spec.description, rates)
 
     @property
     def length(self) -> float:
@@ -263,8 +397,8 @@ class Road:
 
     @property
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
-        """``(starts, curvatures, start_x, start_y, start_heading)`` for the numba kernels."""
-        return self.starts, self.curvatures, self.start_x, self.start_y, self.start_heading
+        """``(starts, curvature_table, start_x, start_y, start_heading)`` for the kernels."""
+        return self.starts, self.curvature_table, self.start_x, self.start_y, self.start_heading
 
     def segment_index(self, s):
         """Index of the segment at ``s`` [m] (int or int array; clipped at the ends)."""
@@ -276,7 +410,11 @@ class Road:
 
     def curvature_at(self, s):
         """Road curvature [1/m] at ``s`` [m], + left."""
-        return scalar_or_array(self.curvatures[self.segment_index(s)])
+        index = self.segment_index(s)
+        s_arr = np.asarray(s, dtype=float)
+        return scalar_or_array(
+            self.curvatures[index] + self.curvature_rates[index] * (s_arr - self.starts[index])
+        )
 
     def section_at(self, s):
         """Section kind ("straight", "curve", "winding") at ``s``: str or object array."""

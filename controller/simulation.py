@@ -54,6 +54,7 @@ from controller.road import (
     Road,
     centre_pose,
     load_road,
+    segment_curvature,
     segment_near,
 )
 from controller.telemetry_io import TELEMETRY_COLUMNS
@@ -168,7 +169,7 @@ def _rates(
     """Time derivatives of (s, y, ψ_e, v_y, r, θ, θ̇, u) for one trial."""
     s, y, psi, vy, r, angle, rate, u = x
     starts, curvatures = road[0], road[1]
-    kappa = curvatures[segment_near(s, segment, starts)]
+    kappa = segment_curvature(s, segment_near(s, segment, starts), starts, curvatures)
     ds, dy, dpsi = lane_rates(y, psi, u, vy, r, vehicle[2], kappa)
     dvy, dr = single_track_rates(vy, r, u, angle / vehicle[6], vehicle)
     if measured:
@@ -237,7 +238,7 @@ def _update_outputs(state, out, i, road):
     """Road curvature, path curvature and segment at the current state of trial i."""
     starts, curvatures = road[0], road[1]
     segment = segment_near(state[i, S], int(out[i, OUT_SEGMENT]), starts)
-    out[i, OUT_ROAD_CURVATURE] = curvatures[segment]
+    out[i, OUT_ROAD_CURVATURE] = segment_curvature(state[i, S], segment, starts, curvatures)
     out[i, OUT_PATH_CURVATURE] = state[i, YAW_RATE] / max(state[i, SPEED], MIN_GUIDANCE_SPEED)
     out[i, OUT_SEGMENT] = segment
 
