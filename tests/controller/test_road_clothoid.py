@@ -107,9 +107,11 @@ def test_clothoid_fields_are_checked():
 
 def test_simulation_drives_a_road_with_clothoids(road):
     """The vectorised simulation reads the clothoids' linear curvature and stays on the road."""
+    from controller.drive import DriveSpec
     from controller.simulation import TrialSpec, simulate_batch
 
-    spec = TrialSpec("P01", "TLC", 3.0, "test", seed=1, road="spirals")
+    drive = DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=1, road="spirals")
+    spec = TrialSpec("P01", drive, condition="TLC")
     (frame,) = simulate_batch([spec], road, duration=30.0)
     np.testing.assert_allclose(
         frame["road_curvature"], road.curvature_at(frame["s"]), atol=1e-12, rtol=0
