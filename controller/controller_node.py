@@ -196,6 +196,8 @@ class ControllerCore:
         self._output_torque = applied
         self.answers += 1
         flags = decision.flags | (refused & GuidanceFlags.WIDTH_MISMATCH)
+        if self.motor.fault is not None:
+            flags |= GuidanceFlags.WATCHDOG  # the motor is lost: no torque reaches the wheel
         return GuidanceCommand(state.seq, state.t, applied, self.law, flags)
 
     def record_latency(self, seconds: float) -> None:
@@ -266,6 +268,7 @@ class ControllerCore:
         values = {
             "law": self.law,
             "motor": self.motor.name,
+            "motor_fault": self.motor.fault,
             "state_rate_hz": self._window_states / window,
             "loop_rate_hz": self._window_ticks / window,
             "latency_p50_ms": float(p50),

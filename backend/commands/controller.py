@@ -29,7 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "trial command's drive (man until one)",
     )
     parser.add_argument(
-        "--motor", choices=["sim", "evdev"], default="sim", help="motor backend (default sim)"
+        "--motor",
+        choices=["sim", "evdev", "can"],
+        default="sim",
+        help="motor backend (default sim)",
     )
     add_torque_limit_arguments(parser)
     parser.add_argument(
@@ -75,11 +78,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--wheel-invert-angle", action="store_true", help="evdev: flip the angle sign"
     )
+    add_can_arguments(parser)
     parser.add_argument(
         "--wheel-autocenter",
         type=int,
         default=0,
         help="evdev: the wheel's own centring spring 0..65535 (default 0, off)",
+    )
+
+
+def add_can_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the `can` motor backend (docs/wheel.md)."""
+    from controller.motors.can_profiles import PROFILES
+
+    parser.add_argument("--can-interface", default="socketcan", help="python-can interface")
+    parser.add_argument("--can-channel", default="can0", help="CAN channel (default can0)")
+    parser.add_argument(
+        "--can-bitrate", type=int, help="bitrate [bit/s] where the adapter needs it"
+    )
+    parser.add_argument("--can-node", type=int, default=0, help="the motor's node id (default 0)")
+    parser.add_argument(
+        "--can-profile", choices=sorted(PROFILES), default="odrive", help="motor protocol"
+    )
+    parser.add_argument(
+        "--can-gear-ratio", type=float, default=1.0, help="rim torque per motor torque (default 1)"
+    )
+    parser.add_argument(
+        "--can-max-torque", type=float, default=5.0, help="clip of the motor torque [N·m]"
     )
 
 
@@ -99,6 +124,23 @@ def run(args: argparse.Namespace) -> int:
     options = ControllerOptions(law=args.law, limits=limits, tick_period=args.tick_period)
     if args.motor == "sim":
         motor = make_motor("sim", lag_time_constant=args.motor_lag)
+    elif args.motor == "can":
+        try:
+            motor = make_motor(
+                "can",
+                interface=args.can_interface,
+                channel=args.can_channel,
+                bitrate=args.can_bitrate,
+                node_id=args.can_node,
+                profile=args.can_profile,
+                gear_ratio=args.can_gear_ratio,
+                max_motor_torque=args.can_max_torque,
+                torque_sign=-1 if args.wheel_invert_torque else 1,
+                angle_sign=-1 if args.wheel_invert_angle else 1,
+            )
+        except ValueError as error:
+            logging.getLogger("steerlab.controller").error("cannot open the motor: %s", error)
+            return 2
     else:
         try:
             motor = make_motor(

@@ -6,6 +6,8 @@ One interface, `MotorBackend`; `make_motor("sim" | "evdev", ...)` builds one.
 - `evdev`: a force-feedback steering wheel through python-evdev on Linux (`EvdevWheel`):
   a constant-force effect updated in place at a limited rate, and the wheel's measured angle,
   which the controller node publishes on `wheel/state`.
+- `can`: a torque-controlled motor on a CAN bus through python-can (`CanMotor`), its
+  protocol a profile of `controller.motors.can_profiles` (ODrive CANSimple first).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from __future__ import annotations
 from controller.motors.base import MotorBackend, WheelReading
 from controller.motors.sim import SimMotor
 
-MOTORS = ("sim", "evdev")
+MOTORS = ("sim", "evdev", "can")
 
 
 def make_motor(kind: str, **options) -> MotorBackend:
@@ -24,6 +26,10 @@ def make_motor(kind: str, **options) -> MotorBackend:
         from controller.motors.evdev_wheel import EvdevWheel
 
         return EvdevWheel.open_device(**options)
+    if kind == "can":
+        from controller.motors.can_motor import CanMotor
+
+        return CanMotor.open_bus(**options)
     raise ValueError(f"motor must be one of {MOTORS}, got {kind!r}")
 
 

@@ -25,6 +25,9 @@ class MotorBackend(abc.ABC):
     name: str = "motor"
     measures_wheel: bool = False
     """True when `poll` returns the angle of a physical wheel."""
+    fault: str | None = None
+    """Why the motor cannot produce torque now (a lost bus, a motor error), None while it
+    can; the controller node flags its commands `WATCHDOG` while it is set."""
 
     @abc.abstractmethod
     def command(self, torque: float, now: float) -> float:
