@@ -296,8 +296,9 @@ def main() -> int:
     parser.add_argument(
         "--baseline",
         type=Path,
-        help="measure the viser view of this checkout (with its .venv) as the 'before', "
-        "e.g. a worktree of the previous version; default: this checkout's viser view",
+        help="measure the viser view of this checkout as the 'before' (e.g. a worktree of "
+        "the previous version: git worktree add --detach DIR COMMIT); default: this "
+        "checkout's own viser view",
     )
     parser.add_argument("--log-states", nargs=2, metavar=("CONNECT", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -325,35 +326,49 @@ def main() -> int:
     )
     tokens = Tokens.from_secret(SECRET)
     road = load_road("oudshoorn2018")
+    windows = {}
     try:
         settings = ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[sim_ep, ctl_ep])
-        with zenoh.open(make_config(settings)) as session:
+        with zenoh.open(make_config(settings)) as session, sync_playwright() as playwright:
             ready = threading.Event()
             session.declare_subscriber(health_key(RIG, "sim"), lambda _: ready.set())
             if not ready.wait(timeout=60):
                 print("the sim node did not come up")
                 return 1
-            command = TrialCommand(
-                "start",
-                trial_id="bench-display",
-                participant="bench",
-                drive=DriveSpec(law="man", lane_width=3.0, kind="test"),
-                duration=3 * args.seconds + 120,
-            )
-            session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())
-        with sync_playwright() as playwright:
+
+            def new_trial(name: str) -> None:
+                # A fresh drive for each measurement: the road (300 s) outlasts each one.
+                for action in ("stop", "start"):
+                    command = TrialCommand(
+                        action,
+                        trial_id=f"bench-display-{name}",
+                        participant="bench",
+                        drive=DriveSpec(law="man", lane_width=3.0, kind="test")
+                        if action == "start"
+                        else None,
+                    )
+                    session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())
+                    time.sleep(0.5)
+                windows[name] = time.time()
+
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             context = browser.new_context(viewport=VIEWPORT)
             endpoints = (f"tcp/127.0.0.1:{free_port()}", sim_ep)
+            base_env = env
             if args.baseline is not None:
+                # The other checkout's code, run by this environment's Python.
                 base_dir = args.baseline.resolve()
-                base_cmd = [str(base_dir / ".venv" / "bin" / "steerlab")]
+                base_cmd = [sys.executable, "-m", "backend.cli"]
+                base_env = {**env, "PYTHONPATH": str(base_dir)}
                 extra = []
             else:
                 base_dir, base_cmd, extra = ROOT, steerlab(), ["--display-port", "-1"]
             port = free_port()
-            viewer = start_viewer_process(base_cmd, base_dir, env, common, endpoints, port, extra)
+            viewer = start_viewer_process(
+                base_cmd, base_dir, base_env, common, endpoints, port, extra
+            )
             try:
+                new_trial("before")
                 cameras, frames = run_viser(context, f"http://127.0.0.1:{port}/", args.seconds)
             finally:
                 stop(viewer)
@@ -362,12 +377,15 @@ def main() -> int:
             endpoints = (f"tcp/127.0.0.1:{free_port()}", sim_ep)
             viewer = start_viewer_process(steerlab(), ROOT, env, common, endpoints, port, extra)
             base = f"http://127.0.0.1:{display_port}/display?token={tokens.view}"
+            screens = ("left", "centre", "right")
             try:
+                new_trial("one")
                 (one,), relay = run_display(context, [f"{base}&screen=centre"], args.seconds)
-                screens = ("left", "centre", "right")
+                new_trial("three")
                 three, _ = run_display(
                     context, [f"{base}&screen={s}" for s in screens], args.seconds
                 )
+                windows["end"] = time.time()
             finally:
                 stop(viewer)
             browser.close()
@@ -377,19 +395,23 @@ def main() -> int:
             stop(process)
     states = np.load(states_file)
     shutil.rmtree(folder, ignore_errors=True)
-    span = states[-1, 1] - states[0, 1]
-    before = viser_figures(cameras, frames, states, road, args.seconds, relay)
-    print(f"states logged: {len(states) / span:.0f}/s over {span:.0f} s")
+
+    def during(first: str, last: str) -> np.ndarray:  # seq restarts with every drive
+        return states[(states[:, 1] >= windows[first]) & (states[:, 1] < windows[last])]
+
+    before = viser_figures(cameras, frames, during("before", "one"), road, args.seconds, relay)
+    rate = len(during("one", "three")) / (windows["three"] - windows["one"])
+    print(f"states logged: {rate:.0f}/s")
     print(
         f"Playwright reports a websocket frame {relay * 1e3:.1f} ms (median) after the page "
         "got it; viser's arrivals are corrected by that"
     )
     which = f"viser page of {args.baseline}" if args.baseline else "viser page"
     print(f"before: {which}, driver camera, 30 Hz: {before}")
-    figures = display_figures(one, states, args.seconds)
+    figures = display_figures(one, during("one", "three"), args.seconds)
     print(f"after:  participant screen, {args.rate:g} Hz: {figures}")
     for name, result in zip(screens, three, strict=True):
-        figures = display_figures(result, states, args.seconds)
+        figures = display_figures(result, during("three", "end"), args.seconds)
         print(f"after:  three screens at once, {name}: {figures}")
     return 0
 

@@ -148,7 +148,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
             listen=["tcp/127.0.0.1:0"], connect=[sim_endpoint, controller_endpoint]
         ),
         server=ServerSettings(trial_duration=TRIAL_DURATION, trial_grace=0.3),
-        viewer=ViewerSettings(enabled=True, port=free_port()),
+        viewer=ViewerSettings(enabled=True, port=free_port(), display_port=free_port()),
     )
     from backend.viewer.server import start_viewer
 

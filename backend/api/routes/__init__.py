@@ -6,6 +6,7 @@ from backend.api.routes import (
     alerts,
     audit,
     auth,
+    display,
     exports,
     health,
     participants,
@@ -32,4 +33,5 @@ ROUTERS = [
     audit.router,
     exports.router,
     power.router,
+    display.router,
 ]
