@@ -385,8 +385,8 @@ def scaled_protocol(protocol, factor: float):
     defaults = {"ref": REFERENCE_PARAMS.gain, "tlc": TLC_PARAMS.gain}
     conditions = []
     for condition in protocol.conditions:
-        if condition.guidance in defaults:
-            gain = condition.parameters.get("gain", defaults[condition.guidance]) * factor
+        if condition.law in defaults:
+            gain = condition.parameters.get("gain", defaults[condition.law]) * factor
             condition = condition.model_copy(
                 update={"parameters": {**condition.parameters, "gain": gain}}
             )
@@ -399,12 +399,12 @@ def _pool_worker(args) -> list[dict]:
     from backend.analysis.measures import trial_measures
     from controller.simulation import ModelParams, simulate_batch
 
-    model = ModelParams()
-    frames = simulate_batch(specs, duration=window[1] + 0.5, model=model)
+    vehicle_width = ModelParams().vehicle.front_track
+    frames = simulate_batch(specs, duration=window[1] + 0.5)
     result = []
     for frame, row in zip(frames, rows, strict=True):
         measures = trial_measures(
-            frame, window=window, tlc_cap=tlc_cap, vehicle_width=model.vehicle.front_track
+            frame, window=window, tlc_cap=tlc_cap, vehicle_width=vehicle_width
         )
         result.append({**row, **measures})
     return result
@@ -430,8 +430,8 @@ def simulate_pool(
     study = scaled_protocol(protocol, settings.effect_factor)
     plan = [
         item
-        for item in plan_study(per_sequence * n_sequences, settings.seed, study, study.trial.road)
-        if item.spec.kind == "test"
+        for item in plan_study(per_sequence * n_sequences, settings.seed, study)
+        if item.spec.drive.kind == "test"
     ]
     rows = [
         {
@@ -439,7 +439,7 @@ def simulate_pool(
             "sequence": item.sequence,
             "condition": item.spec.condition,
             "lane_width": item.spec.lane_width,
-            "kind": item.spec.kind,
+            "kind": item.spec.drive.kind,
         }
         for item in plan
     ]
@@ -730,7 +730,7 @@ EFFECT_KEYS = ["measure", "lane_width", "comparison", "effect_size_name"]
 
 def _condition_text(condition) -> str:
     parameters = f", {condition.parameters}" if condition.parameters else ""
-    return f"{condition.name} ({condition.guidance}{parameters})"
+    return f"{condition.name} ({condition.law}{parameters})"
 
 
 def _headline_n(settings: PowerSettings, protocol) -> int:
