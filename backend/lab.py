@@ -50,7 +50,7 @@ from backend.errors import ConflictError, NotFoundError
 from backend.guidance_watch import GuidanceWatch
 from backend.models import Alert, Trial, TrialRun
 from backend.recorder import Recorder
-from controller.guidance import DEFAULT_VEHICLE_WIDTH
+from backend.trial_launch import plan_launch
 from controller.messages import Health, Telemetry, TrialCommand, TrialStatus
 
 __all__ = ["Lab"]
@@ -173,17 +173,7 @@ class Lab:
                 if path is not None:
                     run.telemetry_path = self.recorder.relative(path)
                 run.rows, run.t_last = rows, t_last
-                if run.trial.status == "running":
-                    run.trial.status = "ended_early"
-                db.add(
-                    Alert(
-                        session_id=run.trial.session_id,
-                        level="warning",
-                        kind="trial_interrupted",
-                        message=f"Trial {run.rig_trial_id} was interrupted by a server "
-                        f"restart; {rows} telemetry rows kept.",
-                    )
-                )
+                sessions.interrupt_trial(db, run.trial, run.rig_trial_id, rows)
                 audit(
                     db,
                     "system",
@@ -215,73 +205,36 @@ class Lab:
                 if trial is None:
                     raise NotFoundError(f"no trial {trial_id}")
                 ps = trial.session
-                step = sessions.require_step(ps, "trial")
-                if step.trial_index != trial.index:
-                    raise ConflictError(
-                        f"trial {trial.index + 1} is not due; the session is at drive "
-                        f"{step.trial_index + 1}"
-                    )
+                sessions.require_due_trial(ps, trial)
                 protocol, _ = sessions.context(ps)
-                participant = ps.participant
-                attempt = len(trial.runs) + 1
-                duration = (
-                    duration or self.settings.server.trial_duration or protocol.trial.duration
-                )
-                seed = (participant.id * 1000 + trial.index * 10 + attempt) % (2**31)
-                rig_trial_id = f"{participant.code}-{trial.index + 1:02d}-{uuid.uuid4().hex[:8]}"
-                drive = protocol.drive(
-                    trial.condition,
-                    trial.kind,
-                    trial.lane_width,
-                    seed=seed,
+                launch = plan_launch(
+                    protocol,
+                    trial,
+                    len(trial.runs) + 1,
+                    duration=(
+                        duration or self.settings.server.trial_duration or protocol.trial.duration
+                    ),
                     run_token=secrets.token_hex(16),
+                    id_suffix=uuid.uuid4().hex[:8],
+                    software={"software_version": software_version(), "environment": environment()},
                 )
-                relative = (
-                    f"telemetry/study{participant.study_id}/{participant.code}/"
-                    f"trial{trial.index + 1:02d}_run{attempt}_{rig_trial_id}"
-                )
+                rig_trial_id, duration, drive = launch.rig_trial_id, launch.duration, launch.drive
                 run = TrialRun(
                     trial=trial,
                     rig_trial_id=rig_trial_id,
                     rig=self.settings.rig,
-                    seed=seed,
+                    seed=launch.seed,
                     duration=duration,
                     status="starting",
                     started_by=actor,
                     drive=drive.to_dict(),
                 )
                 db.add(run)
-                trial.status = "running"
+                sessions.begin_trial(trial)
                 db.flush()
-                meta = {
-                    "participant": participant.code,
-                    "condition": trial.condition,
-                    "law": drive.law,
-                    "lane_width": drive.lane_width,
-                    "kind": drive.kind,
-                    "protocol": protocol.name,
-                    "study": participant.study.name,
-                    "sequence_index": participant.sequence_index,
-                    "trial_index": trial.index,
-                    "block": trial.block,
-                    "run": attempt,
-                    "rig_trial_id": rig_trial_id,
-                    "seed": seed,
-                    "duration": duration,
-                    "road": drive.road,
-                    "vehicle_width": DEFAULT_VEHICLE_WIDTH,
-                    "drive": drive.to_dict(),
-                    "software_version": software_version(),
-                    "environment": environment(),
-                }
-                run.telemetry_path = self.recorder.relative(self.recorder.open(relative, meta))
-                command = TrialCommand(
-                    action="start",
-                    trial_id=rig_trial_id,
-                    participant=participant.code,
-                    drive=drive,
-                    duration=duration,
-                )
+                opened = self.recorder.open(launch.telemetry_path, launch.metadata)
+                run.telemetry_path = self.recorder.relative(opened)
+                command = launch.command
                 audit(
                     db,
                     actor,
@@ -445,17 +398,7 @@ class Lab:
                     if finished:
                         sessions.complete_trial(db, trial, "completed")
                     else:
-                        trial.status = "ended_early"
-                        db.add(
-                            Alert(
-                                session_id=trial.session_id,
-                                level="warning",
-                                kind="trial_ended_early",
-                                message=f"Drive {trial.index + 1} ended early "
-                                f"({end_state}: {message or 'no detail'}); "
-                                "repeat it or accept the partial drive.",
-                            )
-                        )
+                        sessions.end_trial_early(db, trial, end_state, message)
                 audit(
                     db, "system", "trial.end", f"run:{run.id}", end_state=end_state, rows=run.rows
                 )

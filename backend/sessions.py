@@ -285,6 +285,50 @@ def end_break(db: Session, ps: ParticipantSession, actor: str, *, early: bool = 
     audit(db, actor, "session.break_end", f"session:{ps.id}", early=early)
 
 
+def require_due_trial(ps: ParticipantSession, trial: Trial) -> None:
+    """ConflictError unless the session's current step is driving ``trial``."""
+    step = require_step(ps, "trial")
+    if step.trial_index != trial.index:
+        raise ConflictError(
+            f"trial {trial.index + 1} is not due; the session is at drive {step.trial_index + 1}"
+        )
+
+
+def begin_trial(trial: Trial) -> None:
+    """A run of the due ``trial`` starts on the rig."""
+    trial.status = "running"
+
+
+def end_trial_early(db: Session, trial: Trial, end_state: str, message: str) -> None:
+    """The rig ended a run of ``trial`` early (``end_state``): the trial waits for the
+    experimenter to repeat it or accept the partial drive, and says so in an alert."""
+    trial.status = "ended_early"
+    db.add(
+        Alert(
+            session_id=trial.session_id,
+            level="warning",
+            kind="trial_ended_early",
+            message=f"Drive {trial.index + 1} ended early ({end_state}: "
+            f"{message or 'no detail'}); repeat it or accept the partial drive.",
+        )
+    )
+
+
+def interrupt_trial(db: Session, trial: Trial, rig_trial_id: str, rows: int) -> None:
+    """A server restart cut a run of ``trial`` short (``rows`` telemetry rows kept)."""
+    if trial.status == "running":
+        trial.status = "ended_early"
+    db.add(
+        Alert(
+            session_id=trial.session_id,
+            level="warning",
+            kind="trial_interrupted",
+            message=f"Trial {rig_trial_id} was interrupted by a server restart; {rows} "
+            "telemetry rows kept.",
+        )
+    )
+
+
 def complete_trial(db: Session, trial: Trial, status: str) -> None:
     """A trial is done (``completed``, or ``ended_early`` when a partial run is accepted);
     the session moves on to the trial's questionnaires."""
