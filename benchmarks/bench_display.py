@@ -285,7 +285,14 @@ def start_viewer_process(command: list[str], cwd: Path, env, common, endpoints, 
     argv = [*command, "view", *common, "--listen", listen, "--connect", sim]
     argv += ["--port", str(port), "--camera", "driver", "--rate", "30", *extra]
     process = subprocess.Popen(argv, cwd=cwd, env=env)
-    time.sleep(8.0)  # it starts, builds the scene and joins zenoh
+    deadline = time.monotonic() + 180.0
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+                break
+        except OSError:
+            time.sleep(0.5)
+    time.sleep(3.0)  # and joins zenoh
     return process
 
 

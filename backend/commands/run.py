@@ -129,6 +129,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"  console          {base}/")
         print(f"  tablet pairing   {base}/tablet")
         print(f"  3D view          http://{settings.viewer.host}:{settings.viewer.port}/")
+        if settings.viewer.enabled and settings.viewer.display_port is not None:
+            print(
+                f"  driver's screens http://{settings.viewer.host}:"
+                f"{settings.viewer.display_port}/display?screen=… (links on /console/rig)"
+            )
         source = "generated now" if generated else f"kept in {settings.data_dir / PASSWORD_FILE}"
         if settings.admin_password:
             source = "from STEERLAB_ADMIN_PASSWORD"
