@@ -52,6 +52,11 @@ def run_setting_problems(settings, *, port: int, services: list[str]) -> list[st
                     f"{setting_name(('viewer', 'port'))}: must differ from the backend's "
                     f"port {port}"
                 )
+            if viewer.display_port is not None and viewer.display_port in (port, viewer.port):
+                problems.append(
+                    f"{setting_name(('viewer', 'display_port'))}: must differ from the "
+                    f"backend's port {port} and the 3D view's port {viewer.port}"
+                )
         try:
             make_url(settings.resolved_database_url)
         except ArgumentError:

@@ -38,6 +38,11 @@ def steerlab_run(tmp_path: Path, **env: str) -> subprocess.CompletedProcess:
             "steerlab: bad setting STEERLAB_VIEWER__PORT: must differ from the backend's port 8123",
         ),
         (
+            {"STEERLAB_VIEWER__DISPLAY_PORT": "8080"},
+            "steerlab: bad setting STEERLAB_VIEWER__DISPLAY_PORT: must differ from the "
+            "backend's port 8000 and the 3D view's port 8080",
+        ),
+        (
             {"STEERLAB_ZENOH__CONNECT": '["192.168.1.10:7447"]'},
             "steerlab: bad setting STEERLAB_ZENOH__CONNECT: endpoint '192.168.1.10:7447' needs "
             "the form PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447",
