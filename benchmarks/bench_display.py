@@ -339,7 +339,7 @@ def main() -> int:
         with zenoh.open(make_config(settings)) as session, sync_playwright() as playwright:
             ready = threading.Event()
             session.declare_subscriber(health_key(RIG, "sim"), lambda _: ready.set())
-            if not ready.wait(timeout=60):
+            if not ready.wait(timeout=240):
                 print("the sim node did not come up")
                 return 1
 
