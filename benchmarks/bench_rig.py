@@ -1,25 +1,38 @@
 """Rig timing over real zenoh between processes on this machine; prints its figures.
 
-1. State → torque round trip: this process publishes `vehicle/state` at 1 kHz and at
-   2.5 kHz on absolute deadlines, `steerlab controller --condition TLC` runs in another
-   process and answers each state; we print the round-trip p50/p99/max and the fraction of
-   states left unanswered (no answer within 50 ms).
+1. State → torque round trip, against its floor in the same run: this process publishes
+   `vehicle/state` on absolute deadlines (`--rate`, default 1000 and 2500 Hz), answered
+   either by `steerlab controller --condition TLC` or by a bare zenoh echo process
+   (`benchmarks/zenoh_echo.py`: same payload, same publisher settings, no law). Both run
+   side by side the whole time (on two rig names); the runs alternate echo / controller,
+   `--reps` times per rate, so load from other work on the machine hits both alike. We
+   print p50/p99/max and the unanswered states (no answer within 50 ms: split into never
+   answered and answered late; for the controller also the states that never reached it)
+   per run, then the spread over the runs and the controller/echo p99 ratio of each pair.
 2. The sim node's step rate: `steerlab sim` and `steerlab controller` as processes drive
    one trial (default 60 s of simulated time; `--full-trial` for the whole road), and we
-   print the achieved step rate and the late steps from `health/sim` and `trial/status`.
+   print the achieved step rate and the late steps from `health/sim`.
 
-Usage: .venv/bin/python benchmarks/bench_rig.py [--seconds 5] [--trial-seconds 60]
+`--with-lab` runs the lab beside all of it: `steerlab run` (server, 3D view, its own sim
+and controller) recording a drive, with the console's session page (3D view embedded)
+open in headless Chromium, and prints the lab drive's own late steps and lost states.
+
+Usage: .venv/bin/python benchmarks/bench_rig.py [--seconds 5] [--reps 3] [--rate 1000]
+       [--trial-seconds 60] [--skip-trial] [--with-lab] [--realtime N]
+       [--nice N] [--compare-with DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -43,7 +56,15 @@ from controller.zenoh_session import (
 ROOT = Path(__file__).resolve().parents[1]
 SIM_ENDPOINT = "tcp/127.0.0.1:17550"
 CONTROLLER_ENDPOINT = "tcp/127.0.0.1:17551"
+ECHO_ENDPOINT = "tcp/127.0.0.1:17552"
 RIG = "benchrig"
+ECHO_RIG = "benchecho"
+BEFORE_ENDPOINT = "tcp/127.0.0.1:17553"
+BEFORE_RIG = "benchbefore"
+DIRECT_ECHO_ENDPOINT = "tcp/127.0.0.1:17554"
+DIRECT_ECHO_RIG = "benchechodirect"
+UNANSWERED_AFTER_MS = 50.0
+"""An answer later than this counts as unanswered (the sim would long have moved on)."""
 
 
 def steerlab() -> list[str]:
@@ -55,28 +76,47 @@ REALTIME: list[str] = []
 """Extra node arguments, e.g. ["--realtime-priority", "10"] (set by --realtime)."""
 
 
-def start_controller() -> subprocess.Popen:
-    argv = [
-        *steerlab(),
+def start_controller(
+    rig: str = RIG, endpoint: str = CONTROLLER_ENDPOINT, root: Path | None = None
+) -> subprocess.Popen:
+    """`steerlab controller` of this checkout, or of the checkout at `root` (its code first
+    on the path, run by this venv's Python) to compare two versions in the same run."""
+    options = [
         "controller",
         "--rig",
-        RIG,
+        rig,
         "--condition",
         "tlc",
         "--listen",
-        CONTROLLER_ENDPOINT,
+        endpoint,
         "--connect",
         SIM_ENDPOINT,
         "--log-level",
         "WARNING",
         *REALTIME,
     ]
+    if root is None:
+        return subprocess.Popen([*steerlab(), *options], cwd=ROOT)
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    argv = [sys.executable, "-c", "from backend.cli import main; main()", *options]
+    return subprocess.Popen(argv, cwd=root, env=env)
+
+
+def start_echo(direct: bool = False) -> subprocess.Popen:
+    argv = [
+        sys.executable,
+        str(ROOT / "benchmarks" / "zenoh_echo.py"),
+        "--rig",
+        DIRECT_ECHO_RIG if direct else ECHO_RIG,
+        "--listen",
+        DIRECT_ECHO_ENDPOINT if direct else ECHO_ENDPOINT,
+        *(["--direct"] if direct else []),
+    ]
     return subprocess.Popen(argv, cwd=ROOT)
 
 
-def start_sim() -> subprocess.Popen:
-    argv = [
-        *steerlab(),
+def start_sim(root: Path | None = None) -> subprocess.Popen:
+    options = [
         "sim",
         "--rig",
         RIG,
@@ -88,7 +128,11 @@ def start_sim() -> subprocess.Popen:
         "WARNING",
         *REALTIME,
     ]
-    return subprocess.Popen(argv, cwd=ROOT)
+    if root is None:
+        return subprocess.Popen([*steerlab(), *options], cwd=ROOT)
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    argv = [sys.executable, "-c", "from backend.cli import main; main()", *options]
+    return subprocess.Popen(argv, cwd=root, env=env)
 
 
 def stop(process: subprocess.Popen) -> None:
@@ -101,49 +145,96 @@ def stop(process: subprocess.Popen) -> None:
             process.wait()
 
 
-def bench_session() -> zenoh.Session:
+def bench_session(*endpoints: str) -> zenoh.Session:
     settings = ZenohSettings(
-        listen=["tcp/127.0.0.1:0"], connect=[SIM_ENDPOINT, CONTROLLER_ENDPOINT]
+        listen=["tcp/127.0.0.1:0"], connect=list(endpoints or (SIM_ENDPOINT, CONTROLLER_ENDPOINT))
     )
     return zenoh.open(make_config(settings))
 
 
 def state_bytes(seq: int, t: float) -> bytes:
     # A car 0.4 m left of centre on a gentle left bend at 130 km/h: TLC guidance is active.
-    return VehicleState(seq, t, 36.1 * t, 0.4, 0.005, 36.1, 0.02, 0.001, 3.0, 0.05).to_bytes()
+    return VehicleState(
+        seq=seq,
+        t=t,
+        s=36.1 * t,
+        lateral_offset=0.4,
+        heading_error=0.005,
+        speed=36.1,
+        yaw_rate=0.02,
+        road_curvature=0.001,
+        lane_width=3.0,
+        steering_wheel_angle=0.05,
+    ).to_bytes()
 
 
-def round_trip(session: zenoh.Session, rate: float, seconds: float) -> dict[str, float]:
+def process_usage(pid: int) -> tuple[float, int]:
+    """(CPU time [s], context switches) of all threads of process `pid` so far (Linux)."""
+    cpu, switches = 0.0, 0
+    tick = os.sysconf("SC_CLK_TCK")
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            cpu += (int(fields[11]) + int(fields[12])) / tick
+            for line in (task / "status").read_text().splitlines():
+                if line.startswith(("voluntary_ctxt_switches", "nonvoluntary_ctxt_switches")):
+                    switches += int(line.split()[1])
+        except (FileNotFoundError, ProcessLookupError):
+            continue  # a thread that just ended
+    return cpu, switches
+
+
+class Responder:
+    """One answering process as the bench sees it: its rig's publisher and answers."""
+
+    def __init__(self, session: zenoh.Session, name: str, rig: str, pid: int) -> None:
+        self.name, self.rig, self.pid = name, rig, pid
+        self.answered: np.ndarray = np.zeros(0)
+        self.health: list[Health] = []
+        self.publisher = session.declare_publisher(
+            key(rig, VEHICLE_STATE),
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+        session.declare_subscriber(key(rig, GUIDANCE_TORQUE), self._on_torque)
+        session.declare_subscriber(
+            health_key(rig, "controller"),
+            lambda s: self.health.append(Health.from_bytes(s.payload)),
+        )
+
+    def _on_torque(self, sample: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        command = GuidanceCommand.from_bytes(sample.payload)
+        answered = self.answered
+        seq = command.seq
+        if seq < answered.size and command.flags & 4 == 0 and math.isnan(answered[seq]):
+            answered[seq] = now
+
+    def warm_up(self, timeout: float = 180.0) -> None:
+        """Publish until answers come back (subscriptions propagated, kernels compiled)."""
+        self.answered = np.full(1, np.nan)
+        deadline = time.perf_counter() + timeout
+        while math.isnan(self.answered[0]) and time.perf_counter() < deadline:
+            self.publisher.put(state_bytes(0, 0.0))
+            time.sleep(0.01)
+        if math.isnan(self.answered[0]):
+            raise RuntimeError(f"{self.name} never answered")
+
+    def states_seen(self) -> float:
+        """`states` of the controller's latest health report (NaN for the echo)."""
+        return float(self.health[-1].values["states"]) if self.health else math.nan
+
+
+def round_trip(responder: Responder, rate: float, seconds: float) -> dict[str, float]:
+    """Publish `rate` Hz for `seconds`; the round-trip figures of that run."""
     n = int(rate * seconds)
     sent = np.full(n, np.nan)
-    answered = np.full(n, np.nan)
+    responder.answered = np.full(n, np.nan)
     clock = time.perf_counter
-
-    def on_torque(sample: zenoh.Sample) -> None:
-        now = clock()
-        command = GuidanceCommand.from_bytes(sample.payload)
-        if command.seq < n and math.isnan(answered[command.seq]) and command.flags & 4 == 0:
-            answered[command.seq] = now
-
-    subscriber = session.declare_subscriber(key(RIG, GUIDANCE_TORQUE), on_torque)
-    publisher = session.declare_publisher(
-        key(RIG, VEHICLE_STATE),
-        congestion_control=zenoh.CongestionControl.DROP,
-        priority=zenoh.Priority.REAL_TIME,
-        express=True,
-    )
-    # Warm up until the controller answers (subscriptions propagate, JIT warm).
-    deadline = clock() + 15.0
-    warm = threading.Event()
-    probe = session.declare_subscriber(key(RIG, GUIDANCE_TORQUE), lambda s: warm.set())
-    while not warm.is_set() and clock() < deadline:
-        publisher.put(state_bytes(2**40, 0.0))
-        time.sleep(0.01)
-    probe.undeclare()
-    if not warm.is_set():
-        raise RuntimeError("the controller never answered")
-    time.sleep(0.5)
-
+    time.sleep(1.2)  # a fresh health report: `states` before the run
+    seen_before = responder.states_seen()
+    usage_before = process_usage(responder.pid)
     period = 1.0 / rate
     start = clock() + 0.01
     late = 0
@@ -157,25 +248,81 @@ def round_trip(session: zenoh.Session, rate: float, seconds: float) -> dict[str,
         if clock() - target > 0.5 * period:
             late += 1
         sent[seq] = clock()
-        publisher.put(state_bytes(seq, seq * period))
-    time.sleep(0.1)
-    subscriber.undeclare()
-    rtt = (answered - sent) * 1e3
-    unanswered = np.isnan(rtt) | (rtt > 50.0)
-    good = rtt[~unanswered]
+        responder.publisher.put(state_bytes(seq, seq * period))
+    time.sleep(0.2)
+    cpu, switches = np.subtract(process_usage(responder.pid), usage_before)
+    rtt = (responder.answered - sent) * 1e3
+    never = np.isnan(rtt)
+    too_late = ~never & (rtt > UNANSWERED_AFTER_MS)
+    good = rtt[~(never | too_late)]
+    time.sleep(1.2)
+    reached = responder.states_seen() - seen_before
     return {
+        "responder": responder.name,
         "rate_hz": rate,
         "states": n,
         "p50_ms": float(np.percentile(good, 50)) if good.size else math.nan,
         "p99_ms": float(np.percentile(good, 99)) if good.size else math.nan,
         "max_ms": float(good.max()) if good.size else math.nan,
-        "unanswered_pct": 100.0 * float(unanswered.mean()),
+        "unanswered": int(never.sum() + too_late.sum()),
+        "never_answered": int(never.sum()),
+        "answered_late": int(too_late.sum()),
+        "never_reached": n - reached if math.isfinite(reached) else math.nan,
         "publisher_late_pct": 100.0 * late / n,
+        "cpu_us_per_state": 1e6 * cpu / n,
+        "switches_per_state": switches / n,
     }
 
 
-def sim_trial(trial_seconds: float | None) -> dict[str, float]:
-    sim, controller = start_sim(), start_controller()
+def print_run(r: dict[str, float]) -> None:
+    reached = (
+        f", never reached it {r['never_reached']:.0f}" if math.isfinite(r["never_reached"]) else ""
+    )
+    print(
+        f"  {r['responder']:9s} {r['rate_hz']:5.0f} Hz: p50 {r['p50_ms']:6.3f} ms, "
+        f"p99 {r['p99_ms']:7.3f} ms, max {r['max_ms']:7.3f} ms, unanswered {r['unanswered']} "
+        f"of {r['states']} ({100.0 * r['unanswered'] / r['states']:.3f} %: "
+        f"never {r['never_answered']}, late {r['answered_late']}{reached}), "
+        f"publisher late {r['publisher_late_pct']:.2f} %; its CPU {r['cpu_us_per_state']:.0f} µs "
+        f"and {r['switches_per_state']:.2f} context switches per state",
+        flush=True,
+    )
+
+
+def spread(values: list[float]) -> str:
+    values = [v for v in values if math.isfinite(v)]
+    if not values:
+        return "n/a"
+    return f"{np.median(values):.3f} [{min(values):.3f}–{max(values):.3f}]"
+
+
+def print_summary(runs: list[dict[str, float]], rates: list[float]) -> None:
+    print("summary: median [min–max] over the runs; ratio = p99 / the echo's p99 of the same rep")
+    names = list(dict.fromkeys(r["responder"] for r in runs))
+    for rate in rates:
+        by_name = {
+            name: [r for r in runs if r["rate_hz"] == rate and r["responder"] == name]
+            for name in names
+        }
+        for name, rs in by_name.items():
+            states = sum(r["states"] for r in rs)
+            lost = sum(r["unanswered"] for r in rs)
+            per_run = ", ".join(f"{100.0 * r['unanswered'] / r['states']:.2f}" for r in rs)
+            ratios = [r["p99_ms"] / e["p99_ms"] for e, r in zip(by_name["echo"], rs, strict=True)]
+            ratio = "" if name == "echo" else f", p99/echo {spread(ratios)}"
+            print(
+                f"  {name:9s} {rate:5.0f} Hz: p50 {spread([r['p50_ms'] for r in rs])} ms, "
+                f"p99 {spread([r['p99_ms'] for r in rs])} ms{ratio}, unanswered {lost} of "
+                f"{states} ({100.0 * lost / max(states, 1):.3f} %; per run {per_run} %), "
+                f"CPU {spread([r['cpu_us_per_state'] for r in rs])} µs/state, "
+                f"switches {spread([r['switches_per_state'] for r in rs])}/state",
+                flush=True,
+            )
+
+
+def sim_trial(trial_seconds: float | None, root: Path | None = None) -> dict[str, float]:
+    """One trial on `steerlab sim` + `steerlab controller` (of the checkout at `root`)."""
+    sim, controller = start_sim(root), start_controller(root=root)
     health: list[Health] = []
     statuses: list[TrialStatus] = []
     done = threading.Event()
@@ -220,6 +367,8 @@ def sim_trial(trial_seconds: float | None) -> dict[str, float]:
     last = health[-1].values
     rates = [h.values["step_rate_hz"] for h in running[1:]]  # the first window is partial
     steps = last["steps"]
+    controller_last = ctl_health[-1].values if ctl_health else {}
+    window_p99 = [h.values.get("round_trip_p99_ms") or math.nan for h in running]
     return {
         "simulated_s": final.t,
         "wall_s": wall,
@@ -231,53 +380,257 @@ def sim_trial(trial_seconds: float | None) -> dict[str, float]:
         "late_pct": 100.0 * last["late_steps"] / max(steps, 1),
         "resyncs": last["resyncs"],
         "fresh_torque_pct": 100.0 * last["fresh_torque_steps"] / max(steps, 1),
+        "controller_dropped": controller_last.get("dropped_states", math.nan),
+        "unanswered": last.get("unanswered_states", math.nan),
+        "late_answers": last.get("late_answers", math.nan),
+        "round_trip_p99_ms": float(np.nanmedian(window_p99)) if window_p99 else math.nan,
     }
+
+
+class LabBeside:
+    """`steerlab run` in a temporary data folder recording one drive, with the console's
+    session page (3D view embedded) open in headless Chromium; closes it all on exit."""
+
+    RIG = "benchlab"
+    PASSWORD = "bench-lab-password"
+
+    def __init__(self, drive_seconds: float) -> None:
+        sys.path[:0] = [str(ROOT / "tests" / "backend")]
+        from server_harness import free_port
+
+        self.drive_seconds = drive_seconds
+        self.folder = tempfile.TemporaryDirectory(prefix="bench_rig_lab_")
+        self.port, self.viewer_port = free_port(), free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.process: subprocess.Popen | None = None
+        self.browser = None
+        self.playwright = None
+        self.session: zenoh.Session | None = None
+        self.health: dict[str, Health] = {}
+        self.first_health: dict[str, Health] = {}
+
+    def __enter__(self) -> LabBeside:
+        import httpx
+
+        env = {
+            **os.environ,
+            "STEERLAB_DATA_DIR": self.folder.name,
+            "STEERLAB_ADMIN_PASSWORD": self.PASSWORD,
+            "STEERLAB_VIEWER__PORT": str(self.viewer_port),
+        }
+        argv = [*steerlab(), "run", "--rig", self.RIG, "--port", str(self.port), "--no-demo"]
+        log = open(Path(self.folder.name) / "lab.log", "ab")
+        self.process = subprocess.Popen(
+            argv, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        # the lab's rig nodes listen on the default loopback ports (7450, 7451)
+        self.session = bench_session("tcp/127.0.0.1:7450", "tcp/127.0.0.1:7451")
+
+        def on_health(sample: zenoh.Sample) -> None:
+            health = Health.from_bytes(sample.payload)
+            self.health[health.node] = health
+
+        self.session.declare_subscriber(health_key(self.RIG, "*"), on_health)
+        client = httpx.Client(base_url=self.url, timeout=30.0)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            try:
+                login = client.post(
+                    "/api/auth/login", json={"username": "admin", "password": self.PASSWORD}
+                )
+                if login.status_code == 200 and {"sim", "controller"} <= set(self.health):
+                    break
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.5)
+        else:
+            raise RuntimeError(f"the lab did not come up; see {self.folder.name}/lab.log")
+        csrf = {"X-CSRF-Token": login.json()["csrf_token"]}
+
+        def ok(path: str, body: dict | None = None) -> dict:
+            response = client.post(path, json=body, headers=csrf)
+            response.raise_for_status()
+            return response.json()
+
+        study = ok("/api/studies", {"name": "bench"})["id"]
+        participant = ok(f"/api/studies/{study}/participants", {"code": "B01"})
+        sid = participant["session_id"]
+        ok(f"/api/sessions/{sid}/consent")
+        ok(
+            f"/api/sessions/{sid}/demographics",
+            {"age": 30, "gender": "prefer_not_to_say", "licence_years": 5},
+        )
+        trial = client.get(f"/api/sessions/{sid}").json()["current_step"]["trial_id"]
+        self.client, self.trial = client, trial
+        self._open_console(client, sid)
+        time.sleep(1.5)
+        self.first_health = dict(self.health)
+        ok(f"/api/trials/{trial}/start", {"duration": self.drive_seconds})
+        return self
+
+    def _open_console(self, client, sid: int) -> None:
+        from playwright.sync_api import sync_playwright
+
+        self.playwright = sync_playwright().start()
+        self.browser = self.playwright.chromium.launch(executable_path="/usr/bin/chromium")
+        page = self.browser.new_context(viewport={"width": 1440, "height": 900}).new_page()
+        page.context.add_cookies(
+            [{"name": c.name, "value": c.value, "url": self.url} for c in client.cookies.jar]
+        )
+        page.goto(f"{self.url}/console/sessions/{sid}")
+        page.frame_locator("#viewer-frame").locator("canvas").first.wait_for(timeout=60000)
+
+    def report(self) -> str:
+        sim = self.health.get("sim")
+        ctl, ctl0 = self.health.get("controller"), self.first_health.get("controller")
+        runs = self.client.get(f"/api/trials/{self.trial}/runs").json()
+        run = runs[-1] if runs else {}
+        if sim is None or ctl is None or ctl0 is None:
+            return "lab drive: no health from the lab's rig"
+        s, c, c0 = sim.values, ctl.values, ctl0.values
+        steps = max(s["steps"], 1)
+        return (
+            f"lab drive beside it ({run.get('status')}, {run.get('rows')} telemetry rows): "
+            f"{s['steps']} steps, late {s['late_steps']} "
+            f"({100.0 * s['late_steps'] / steps:.3f} %), "
+            f"stale torque on {s['stale_torque_steps']} steps "
+            f"({100.0 * s['stale_torque_steps'] / steps:.3f} %), states lost before the "
+            f"controller {c['dropped_states'] - c0['dropped_states']}, controller answered "
+            f"{c['answers'] - c0['answers']} of {c['states'] - c0['states']} states"
+        )
+
+    def __exit__(self, *exc) -> None:
+        if self.browser is not None:
+            self.browser.close()
+            self.playwright.stop()
+        if self.session is not None:
+            self.session.close()
+        if self.process is not None:
+            os.killpg(self.process.pid, signal.SIGINT)
+            try:
+                self.process.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait()
+        self.folder.cleanup()
+
+
+def measure_round_trips(args: argparse.Namespace) -> list[dict[str, float]]:
+    processes = [start_echo(), start_controller()]
+    names = [("echo", ECHO_RIG), ("steerlab", RIG)]
+    if args.echo_direct:
+        processes.append(start_echo(direct=True))
+        names.append(("echo-net", DIRECT_ECHO_RIG))
+    if args.compare_with is not None:
+        processes.append(start_controller(BEFORE_RIG, BEFORE_ENDPOINT, args.compare_with))
+        names.append(("before", BEFORE_RIG))
+    runs: list[dict[str, float]] = []
+    endpoints = (
+        SIM_ENDPOINT,
+        CONTROLLER_ENDPOINT,
+        ECHO_ENDPOINT,
+        BEFORE_ENDPOINT,
+        DIRECT_ECHO_ENDPOINT,
+    )
+    try:
+        with bench_session(*endpoints) as session:
+            responders = [
+                Responder(session, name, rig, process.pid)
+                for (name, rig), process in zip(names, processes, strict=True)
+            ]
+            for responder in responders:
+                responder.warm_up()
+            for rep in range(args.reps):
+                for rate in args.rate:
+                    shift = rep % len(responders)  # every responder goes first in turn
+                    for responder in responders[shift:] + responders[:shift]:
+                        run = round_trip(responder, rate, args.seconds)
+                        print_run(run)
+                        runs.append(run)
+    finally:
+        for process in processes:
+            stop(process)
+    return runs
+
+
+def print_trial(name: str, trial: dict[str, float]) -> None:
+    print(
+        f"{name} sim node over a {trial['simulated_s']:.1f} s trial ({trial['final_state']}, "
+        f"{trial['wall_s']:.1f} s wall): {trial['steps']} steps, "
+        f"achieved {trial['mean_rate_hz']:.1f} Hz (worst 1 s window "
+        f"{trial['min_window_rate_hz']:.1f} Hz), late steps {trial['late_steps']} "
+        f"({trial['late_pct']:.3f} %), resyncs {trial['resyncs']}, "
+        f"fresh torque on {trial['fresh_torque_pct']:.2f} % of steps, "
+        f"states lost before the controller {trial['controller_dropped']}; as the sim saw "
+        f"it: unanswered {trial['unanswered']} (of which answered late "
+        f"{trial['late_answers']}), round trip p99 (median of 1 s windows) "
+        f"{trial['round_trip_p99_ms']:.3f} ms",
+        flush=True,
+    )
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=5.0, help="per round-trip rate")
+    parser.add_argument("--seconds", type=float, default=5.0, help="per run [s]")
+    parser.add_argument("--reps", type=int, default=3, help="runs per rate and responder")
+    parser.add_argument(
+        "--rate", type=float, action="append", help="state rate [Hz] (repeatable; 1000, 2500)"
+    )
+    parser.add_argument(
+        "--compare-with",
+        type=Path,
+        metavar="DIR",
+        help="also run the controller of the steerlab checkout in DIR (e.g. main before a change)",
+    )
+    parser.add_argument(
+        "--echo-direct",
+        action="store_true",
+        help="also run a second echo that answers in zenoh's network thread (echo-net)",
+    )
     parser.add_argument("--trial-seconds", type=float, default=60.0)
     parser.add_argument("--full-trial", action="store_true", help="drive the whole road")
+    parser.add_argument("--trial-reps", type=int, default=1, help="trials per version")
     parser.add_argument("--skip-trial", action="store_true", help="round trips only")
+    parser.add_argument(
+        "--with-lab", action="store_true", help="steerlab run recording a drive beside it"
+    )
     parser.add_argument(
         "--realtime", type=int, metavar="N", help="SCHED_FIFO priority N for all processes"
     )
+    parser.add_argument(
+        "--nice", type=int, default=0, help="niceness change for the bench and all it starts"
+    )
     args = parser.parse_args()
+    args.rate = args.rate or [1000.0, 2500.0]
+    if args.nice:
+        os.nice(args.nice)
     if args.realtime is not None:
         REALTIME.extend(["--realtime-priority", str(args.realtime)])
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
     load = os.getloadavg()[0]
     print(
         f"bench_rig: {os.cpu_count()} CPUs, load average {load:.2f}, "
-        f"python {sys.version.split()[0]}, SCHED_FIFO {args.realtime or 'off'}"
+        f"python {sys.version.split()[0]}, SCHED_FIFO {args.realtime or 'off'}, "
+        f"niceness {os.nice(0)}, "
+        f"lab beside {'on' if args.with_lab else 'off'}",
+        flush=True,
     )
-
-    controller = start_controller()
-    try:
-        with bench_session() as session:
-            for rate in (1000.0, 2500.0):
-                r = round_trip(session, rate, args.seconds)
-                print(
-                    f"state->torque round trip at {r['rate_hz']:.0f} Hz ({r['states']} states): "
-                    f"p50 {r['p50_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms, "
-                    f"max {r['max_ms']:.3f} ms, unanswered {r['unanswered_pct']:.3f} %, "
-                    f"publisher late {r['publisher_late_pct']:.2f} %"
-                )
-    finally:
-        stop(controller)
-
-    if args.skip_trial:
-        return 0
-    trial = sim_trial(None if args.full_trial else args.trial_seconds)
-    print(
-        f"sim node over a {trial['simulated_s']:.1f} s trial ({trial['final_state']}, "
-        f"{trial['wall_s']:.1f} s wall): {trial['steps']} steps, "
-        f"achieved {trial['mean_rate_hz']:.1f} Hz (worst 1 s window "
-        f"{trial['min_window_rate_hz']:.1f} Hz), late steps {trial['late_steps']} "
-        f"({trial['late_pct']:.3f} %), resyncs {trial['resyncs']}, "
-        f"fresh torque on {trial['fresh_torque_pct']:.2f} % of steps"
-    )
+    per_run = 2 * len(args.rate) * (args.seconds + 2.8)
+    drive = args.reps * per_run + 30 + (0 if args.skip_trial else args.trial_seconds * 1.5)
+    trial_seconds = None if args.full_trial else args.trial_seconds
+    with LabBeside(drive) if args.with_lab else contextlib.nullcontext() as lab:
+        runs = measure_round_trips(args)
+        print_summary(runs, args.rate)
+        if not args.skip_trial:
+            versions = [("steerlab", None)]
+            if args.compare_with is not None:
+                versions.append(("before", args.compare_with))
+            for rep in range(args.trial_reps):
+                for name, root in versions if rep % 2 == 0 else versions[::-1]:
+                    print_trial(name, sim_trial(trial_seconds, root))
+        if lab is not None:
+            time.sleep(1.2)
+            print(lab.report())
     return 0
 
 

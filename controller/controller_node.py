@@ -7,10 +7,13 @@ lane width differs from the drive's is refused (zero torque, flag `WIDTH_MISMATC
 and counted), never averaged or silently preferred. It passes the torque through
 the safety layer (`controller.safety`), drives the motor backend, and publishes a
 `GuidanceCommand` on `guidance/torque` echoing the state's `seq` and `t` and the law that
-answered, all inside the
-zenoh callback (no thread hand-off on the hot path). A main loop ticks every `tick_period`:
+answered, all inside the zenoh callback, which runs in zenoh's own network thread (no
+thread hand-off on the hot path). A main loop ticks every `tick_period` while it has work:
 the watchdog (which publishes its ramp to zero), the motor's `poll` (a hardware wheel's
-angle goes out on `wheel/state`), and once a second `health/controller`.
+angle goes out on `wheel/state`), and once a second `health/controller`. While states
+flow to a motor that needs no polling, it sleeps until the watchdog could trip instead,
+so that the only thread wanting the interpreter at 1 kHz is the one answering states
+(see `docs/rig.md`, "Timing and safety").
 
 `main(config, rig, ...)` knows nothing of argument parsing (`backend/commands/controller.py`
 does that). SIGINT/SIGTERM end it cleanly: torque to zero first, then the session closes.
@@ -36,7 +39,12 @@ from controller.guidance import (
     TLC_PARAMS,
     guidance_torque,
 )
-from controller.health import RateLimitedLog, install_stop_signals
+from controller.health import (
+    RateLimitedLog,
+    install_stop_signals,
+    quiet_interpreter,
+    realtime_priority,
+)
 from controller.messages import (
     GuidanceCommand,
     GuidanceFlags,
@@ -55,6 +63,7 @@ from controller.zenoh_session import (
     VEHICLE_STATE,
     WHEEL_STATE,
     health_key,
+    in_network_thread,
     key,
 )
 
@@ -122,6 +131,7 @@ class ControllerCore:
         self._window_states = 0
         self._window_ticks = 0
         self._output_torque = 0.0
+        self._last_state_received: float | None = None
 
     # -- the hot path -------------------------------------------------------------------
 
@@ -186,6 +196,7 @@ class ControllerCore:
         if previous is not None and state.seq > previous.seq + 1:
             self.dropped_states += state.seq - previous.seq - 1
         self.last_state = state
+        self._last_state_received = now
         self.states += 1
         self._window_states += 1
         demand, refused = self.law_torque(state)
@@ -238,6 +249,14 @@ class ControllerCore:
         seq, t = (state.seq, state.t) if state is not None else (0, 0.0)
         return GuidanceCommand(seq, t, torque, self.law, flags)
 
+    def next_tick(self, now: float) -> float:
+        """When the main loop must tick next: in `tick_period` while the motor is polled or
+        no fresh state holds the watchdog off, else when the watchdog could trip."""
+        received = self._last_state_received
+        if self.motor.measures_wheel or received is None:
+            return now + self.options.tick_period
+        return max(now + self.options.tick_period, received + self.options.limits.watchdog_timeout)
+
     def tick(self, now: float) -> tuple[GuidanceCommand | None, WheelState | None]:
         """Watchdog and motor service; returns what to publish."""
         self._window_ticks += 1
@@ -287,6 +306,7 @@ class ControllerCore:
             "width_mismatches": self.width_mismatches,
             "estop": self.safety.estopped,
             "torque": self._output_torque,
+            "realtime_priority": realtime_priority(),
         }
         self._window_start = now
         self._window_states = 0
@@ -344,7 +364,7 @@ def main(
                 if command is not None:
                     torque_publisher.put(command.to_bytes())
 
-        session.declare_subscriber(key(rig, VEHICLE_STATE), on_state)
+        session.declare_subscriber(key(rig, VEHICLE_STATE), in_network_thread(on_state))
         session.declare_subscriber(key(rig, TRIAL_COMMAND), on_command)
         log.info(
             "controller on rig %s: law %s, motor %s",
@@ -355,10 +375,11 @@ def main(
 
         next_tick = clock()
         next_health = next_tick + options.health_period
+        quiet_interpreter()
         try:
             while not stop.is_set():
-                next_tick += options.tick_period
-                delay = next_tick - clock()
+                next_tick = core.next_tick(next_tick)
+                delay = min(next_tick, next_health) - clock()
                 if delay > 0:
                     stop.wait(delay)
                 else:

@@ -55,3 +55,38 @@ def set_realtime_priority(priority: int | None, logger: logging.Logger) -> bool:
         return False
     logger.info("running under SCHED_FIFO priority %d", priority)
     return True
+
+
+PR_SET_TIMERSLACK = 29
+"""prctl(2) option: how late the kernel may fire this thread's timers, to group wake-ups."""
+
+
+def quiet_interpreter(timer_slack_ns: int = 1000) -> None:
+    """Prepare the calling thread for a real-time loop, once start-up is done.
+
+    Everything allocated so far (numpy, numba, zenoh, the road) leaves the garbage
+    collector's generations (`gc.freeze`), so a full collection in the loop walks only
+    what the loop itself keeps; and the thread's timer slack drops from Linux's default
+    50 µs to `timer_slack_ns`, so a sleep to a deadline ends close to it (no busy spin).
+    """
+    import ctypes
+    import ctypes.util
+    import gc
+    import sys
+
+    gc.collect()
+    gc.freeze()
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(timer_slack_ns), 0, 0, 0)
+
+
+def realtime_priority() -> int:
+    """The SCHED_FIFO / SCHED_RR priority this process runs under; 0 = normal scheduler."""
+    import os
+
+    if not hasattr(os, "sched_getscheduler"):
+        return 0
+    if os.sched_getscheduler(0) not in (os.SCHED_FIFO, os.SCHED_RR):
+        return 0
+    return os.sched_getparam(0).sched_priority

@@ -39,7 +39,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from controller.health import RateLimitedLog, install_stop_signals
+from controller.health import (
+    RateLimitedLog,
+    install_stop_signals,
+    quiet_interpreter,
+    realtime_priority,
+)
 from controller.messages import (
     FORCED_ZERO_FLAGS,
     GuidanceCommand,
@@ -61,6 +66,7 @@ from controller.zenoh_session import (
     VEHICLE_STATE,
     WHEEL_STATE,
     health_key,
+    in_network_thread,
     key,
 )
 
@@ -95,8 +101,10 @@ class SimOptions:
     """"model" (simulated driver) or "wheel" (a person on a hardware wheel)."""
     health_period: float = 1.0
     """Period of `health/sim` [s]."""
-    spin: float = 0.00025
-    """Busy-wait margin before each deadline [s] (sleep covers the rest)."""
+    spin: float = 0.0
+    """Busy-wait margin before each deadline [s] (sleep covers the rest). 0 by default:
+    with the thread's timer slack at 1 µs a sleep ends close enough, and a spin burns a
+    quarter of a core at 1 kHz that the controller and zenoh on the same machine need."""
     resync_after: float = 0.050
     """When this far behind schedule, restart the schedule instead of catching up [s]."""
     roads_dir: Path | None = None
@@ -190,12 +198,16 @@ class SimCore:
 
     # -- inputs from other nodes ---------------------------------------------------------
 
-    def handle_torque(self, payload: Any) -> None:
+    def handle_torque(self, payload: Any) -> GuidanceCommand | None:
+        """Keep a `guidance/torque` as the latest; returns it (None when malformed)."""
         try:
-            self._latest_torque = GuidanceCommand.from_bytes(payload)
+            command = GuidanceCommand.from_bytes(payload)
         except MessageError as error:
             self.malformed += 1
             self._log_malformed("malformed guidance torque: %s", error)
+            return None
+        self._latest_torque = command
+        return command
 
     def handle_wheel(self, payload: Any, now: float) -> None:
         try:
@@ -431,6 +443,76 @@ class SimCore:
         return self._set_status(self.status.state, self.status.message)
 
 
+class RoundTrips:
+    """State → torque round trips as the sim sees them: publish time of each state to the
+    arrival of the first torque answering it, and the states left unanswered.
+
+    A state counts as unanswered when no answer has come `unanswered_after` seconds after
+    it went out (the verdict falls when the state that many steps later is published); an
+    answer that still comes later counts in `late_answers`, so unanswered − late answers
+    is what was lost on the way. `sent` runs in the stepping thread, `answered` in zenoh's
+    network thread; under the GIL their few list updates need no lock.
+    """
+
+    PENDING, ANSWERED, JUDGED = 0, 1, 2
+
+    def __init__(self, rate: float, unanswered_after: float = 0.050, size: int = 8192) -> None:
+        self.lag = max(1, math.ceil(unanswered_after * rate))
+        self.size = max(size, 2 * self.lag)
+        self._sent_at = [math.nan] * self.size
+        self._seq = [-1] * self.size
+        self._slot = [self.ANSWERED] * self.size
+        self._window: list[float] = []
+        self.unanswered = 0
+        self.late_answers = 0
+        self.window_unanswered = 0
+
+    def restart(self) -> None:
+        """A new trial: its seq starts again at 0."""
+        self._seq = [-1] * self.size
+
+    def sent(self, seq: int, now: float) -> None:
+        slot = seq % self.size
+        self._sent_at[slot], self._seq[slot], self._slot[slot] = now, seq, self.PENDING
+        judged = seq - self.lag
+        if judged >= 0:
+            slot = judged % self.size
+            if self._seq[slot] == judged and self._slot[slot] == self.PENDING:
+                self._slot[slot] = self.JUDGED
+                self.unanswered += 1
+                self.window_unanswered += 1
+
+    def answered(self, seq: int, now: float) -> None:
+        slot = seq % self.size
+        if self._seq[slot] != seq:
+            return
+        if self._slot[slot] == self.PENDING:
+            self._window.append(now - self._sent_at[slot])
+        elif self._slot[slot] == self.JUDGED:
+            self.late_answers += 1
+        self._slot[slot] = self.ANSWERED
+
+    def window(self) -> dict[str, float]:
+        """p50/p99/max round trip [ms] since the last call, and the unanswered states."""
+        values, self._window = sorted(self._window), []
+        if values:
+            p50 = values[(len(values) - 1) // 2] * 1e3
+            p99 = values[min(len(values) - 1, math.ceil(0.99 * len(values)) - 1)] * 1e3
+            worst = values[-1] * 1e3
+        else:
+            p50 = p99 = worst = math.nan
+        out = {
+            "round_trip_p50_ms": p50,
+            "round_trip_p99_ms": p99,
+            "round_trip_max_ms": worst,
+            "unanswered_states": self.unanswered,
+            "unanswered_window": self.window_unanswered,
+            "late_answers": self.late_answers,
+        }
+        self.window_unanswered = 0
+        return out
+
+
 class _Schedule:
     """Absolute-deadline pacing and its statistics."""
 
@@ -511,18 +593,27 @@ def main(
             TrialStatus: status_publisher,
         }
 
+        round_trips = RoundTrips(options.rate)
+
         def publish(messages: list[Any]) -> None:
             for message in messages:
-                publishers[type(message)].put(message.to_bytes())
+                payload = message.to_bytes()
+                if type(message) is VehicleState:
+                    round_trips.sent(message.seq, clock())
+                publishers[type(message)].put(payload)
+
+        def on_torque(sample: zenoh.Sample) -> None:
+            received = clock()
+            command = core.handle_torque(sample.payload)
+            if command is not None:
+                round_trips.answered(command.seq, received)
 
         def on_command(sample: zenoh.Sample) -> None:
             command = core.parse_command(sample.payload)
             if command is not None:
                 commands.put(command)
 
-        session.declare_subscriber(
-            key(rig, GUIDANCE_TORQUE), lambda sample: core.handle_torque(sample.payload)
-        )
+        session.declare_subscriber(key(rig, GUIDANCE_TORQUE), in_network_thread(on_torque))
         session.declare_subscriber(
             key(rig, WHEEL_STATE), lambda sample: core.handle_wheel(sample.payload, clock())
         )
@@ -530,6 +621,7 @@ def main(
         log.info("sim node on rig %s: %g Hz, driver %s", rig, options.rate, options.driver)
         publish([core.status])
 
+        quiet_interpreter()
         next_status = clock()
         next_health = clock() + options.health_period
         window_start = clock()
@@ -544,6 +636,7 @@ def main(
                     was_running = core.running
                     publish(core.handle_command(command, clock()))
                     if core.running and not was_running:
+                        round_trips.restart()
                         publish(core.first_messages())
                         schedule.restart()
                         schedule.deadline += options.period
@@ -565,6 +658,7 @@ def main(
                         "target_rate_hz": options.rate,
                         "late_steps": schedule.late_steps,
                         "late_steps_window": schedule.window_late,
+                        "steps_window": schedule.window_steps,
                         "max_lateness_ms": schedule.window_max_lateness * 1e3,
                         "resyncs": schedule.resyncs,
                         "steps": core.steps,
@@ -575,9 +669,12 @@ def main(
                         "rate_limited_torque_steps": core.rate_limited_torque_steps,
                         "wrong_law_steps": core.wrong_law_steps,
                         "malformed": core.malformed,
+                        "realtime_priority": realtime_priority(),
+                        **round_trips.window(),
                     }
                     health_publisher.put(Health(NODE, now - core.start, values).to_bytes())
                     schedule.window_late = 0
+                    schedule.window_steps = 0
                     schedule.window_max_lateness = 0.0
                     window_start, window_steps_start = now, core.steps
                     next_health = now + options.health_period

@@ -33,6 +33,9 @@ NODE_ENDPOINTS: dict[str, str] = {
 }
 """Fixed loopback endpoint each rig node listens on by default."""
 
+REAL_TIME_QUEUE_BATCHES = 16
+"""Send-queue batches of zenoh's real-time priority (zenoh's default: 2)."""
+
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 """Where every other process listens by default (a free port, advertised by gossip)."""
 
@@ -131,6 +134,11 @@ def make_config(zenoh_settings: ZenohSettings, *, node: str | None = None) -> ze
         # Gossip over the open links is what turns the star of default connections into a
         # full mesh of peers (see the module docstring); it never leaves those links.
         _insert(config, "scouting/gossip/enabled", True)
+        # The 1 kHz keys go out as express real-time messages, a batch each. zenoh's default
+        # queue of 2 batches per priority, dropped after 1 ms, loses them whenever its one
+        # sending thread misses a millisecond on a busy machine (bench_rig.py: states "never
+        # reached" the controller); 16 batches ride out such a gap.
+        _insert(config, "transport/link/tx/queue/size/real_time", REAL_TIME_QUEUE_BATCHES)
     return config
 
 
@@ -139,3 +147,20 @@ def open_session(zenoh_settings: ZenohSettings, *, node: str | None = None) -> z
     import zenoh
 
     return zenoh.open(make_config(zenoh_settings, node=node))
+
+
+def in_network_thread(callback):
+    """A subscriber handler that runs `callback` in zenoh's own network thread.
+
+    zenoh-python's default hands each sample to a Python thread of its own, one more wake-up
+    and interpreter hand-over per message; for the rig's 1 kHz keys that hop is a good part
+    of the round trip (`benchmarks/bench_rig.py`). The callback must be quick and must not
+    block: it holds up the link's other messages while it runs. (`indirect` is marked
+    unstable in zenoh-python; without it, the default handler.)
+    """
+    import zenoh
+
+    try:
+        return zenoh.handlers.Callback(callback, indirect=False)
+    except TypeError:
+        return callback

@@ -3,6 +3,12 @@
 Listens on `steerlab/{rig}/health/*` until every required node (default: sim and
 controller) has published a health message, or the timeout passes. Used as the docker
 health check of the rig service and handy on a lab PC to see that a rig is up.
+
+It also warns (without failing) when a rig node runs on the normal scheduler and its last
+health window shows a timing tail: states left unanswered, more than `LATE_STEPS_LIMIT`
+late steps, or a state → torque round trip p99 above `ROUND_TRIP_P99_LIMIT_MS`. CPython
+on a busy PC cannot promise the 1 kHz loop more (`docs/rig.md`, "Timing and safety");
+the cure is a core of its own or `--realtime-priority`.
 """
 
 from __future__ import annotations
@@ -10,6 +16,39 @@ from __future__ import annotations
 import argparse
 
 from backend.commands.sim import add_rig_arguments
+
+LATE_STEPS_LIMIT = 0.005
+"""Fraction of late sim steps in a health window above which the rig shows a tail."""
+ROUND_TRIP_P99_LIMIT_MS = 5.0
+"""State → torque round-trip p99 [ms] above which the rig shows a tail."""
+
+
+def timing_warnings(seen: dict[str, dict]) -> list[str]:
+    """Warnings for the rig nodes that run on the normal scheduler and show a tail."""
+    tails = []
+    sim = seen.get("sim")
+    if sim is not None:
+        steps = sim.get("steps_window") or 0
+        late = sim.get("late_steps_window") or 0
+        if sim.get("unanswered_window"):
+            tails.append(f"{sim['unanswered_window']} states unanswered in the last second")
+        if steps and late / steps > LATE_STEPS_LIMIT:
+            tails.append(f"{late} of {steps} sim steps late")
+        p99 = sim.get("round_trip_p99_ms")
+        if isinstance(p99, (int, float)) and p99 > ROUND_TRIP_P99_LIMIT_MS:
+            tails.append(f"state -> torque p99 {p99:.1f} ms")
+    normal = [
+        node
+        for node in ("sim", "controller")
+        if node in seen and not seen[node].get("realtime_priority")
+    ]
+    if not tails or not normal:
+        return []
+    return [
+        f"warning: {' and '.join(normal)} on the normal scheduler, and the rig shows a tail "
+        f"({'; '.join(tails)}). Give the rig a core of its own (isolcpus / taskset) or run "
+        "the nodes with --realtime-priority N (needs CAP_SYS_NICE or an rtprio limit)."
+    ]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     missing = sorted(required - set(seen))
     for node in sorted(seen):
         print(f"{node}: ok {seen[node]}")
+    for warning in timing_warnings(seen):
+        print(warning)
     if missing:
         print(f"no health from: {', '.join(missing)} (rig {settings.rig!r})")
         return 1

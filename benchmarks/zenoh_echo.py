@@ -1,0 +1,60 @@
+"""A bare zenoh echo: the floor `bench_rig.py` measures `steerlab controller` against.
+
+Answers every `vehicle/state` with a `GuidanceCommand` (same payload size, torque 0) that
+echoes the state's `seq` and `t`, from the subscriber's callback, on a publisher with the
+controller's settings. No law, no safety layer, no second thread: what is left is zenoh,
+the Python callback and the machine. `--direct` answers in zenoh's own network thread
+(`Callback(indirect=False)`) instead of zenoh-python's default callback thread.
+
+    .venv/bin/python benchmarks/zenoh_echo.py --rig benchecho --listen tcp/127.0.0.1:17552
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import struct
+import threading
+
+import zenoh
+
+from backend.core.config import ZenohSettings
+from controller.messages import GuidanceCommand
+from controller.zenoh_session import GUIDANCE_TORQUE, VEHICLE_STATE, key, make_config
+
+SEQ_AND_T = struct.Struct("<2xQd")
+"""The start of every `VehicleState`: the two-byte header, then seq and t."""
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rig", required=True)
+    parser.add_argument("--listen", action="append", default=[])
+    parser.add_argument("--connect", action="append", default=[])
+    parser.add_argument("--direct", action="store_true", help="answer in zenoh's network thread")
+    args = parser.parse_args()
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    settings = ZenohSettings(listen=args.listen, connect=args.connect)
+    with zenoh.open(make_config(settings)) as session:
+        publisher = session.declare_publisher(
+            key(args.rig, GUIDANCE_TORQUE),
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+
+        def on_state(sample: zenoh.Sample) -> None:
+            seq, t = SEQ_AND_T.unpack_from(sample.payload.to_bytes())
+            publisher.put(GuidanceCommand(seq, t, 0.0, "MAN").to_bytes())
+
+        handler = zenoh.handlers.Callback(on_state, indirect=False) if args.direct else on_state
+        session.declare_subscriber(key(args.rig, VEHICLE_STATE), handler)
+        while not stop.wait(0.5):
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

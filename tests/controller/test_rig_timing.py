@@ -1,0 +1,119 @@
+"""Every state answered: `steerlab sim` and `steerlab controller` as processes, 10 s at 1 kHz.
+
+On this (shared, busy) machine with the normal scheduler. Not a latency test: an answer
+may come late (the benchmark, `benchmarks/bench_rig.py`, measures how late); what must not
+happen is a state that never reaches the controller or whose answer never reaches the
+sim. The sim's own accounting (`health/sim`: unanswered states minus answers that came
+after the verdict) and the controller's (`states`, `answers`, seq gaps) must both say so.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import zenoh
+from server_harness import free_port
+
+from backend.core.config import ZenohSettings
+from controller.messages import Health, TrialCommand, TrialStatus
+from controller.zenoh_session import TRIAL_COMMAND, TRIAL_STATUS, health_key, key, make_config
+
+pytestmark = pytest.mark.timeout(150)
+
+STEERLAB = [sys.executable, "-c", "from backend.cli import main; main()"]
+RIG = "timingtest"
+SECONDS = 10.0
+
+
+def wait_for(predicate, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
+    sim_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    controller_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    common = ["--rig", RIG, "--log-level", "WARNING"]
+    processes = [
+        subprocess.Popen(
+            [*STEERLAB, name, *common, "--listen", listen, "--connect", connect],
+            stdout=open(tmp_path / f"{name}.log", "wb"),  # noqa: SIM115
+            stderr=subprocess.STDOUT,
+        )
+        for name, listen, connect in (
+            ("controller", controller_endpoint, sim_endpoint),
+            ("sim", sim_endpoint, controller_endpoint),
+        )
+    ]
+    health: dict[str, Health] = {}
+    statuses: list[TrialStatus] = []
+    lock = threading.Lock()
+
+    def on_health(sample: zenoh.Sample) -> None:
+        message = Health.from_bytes(sample.payload)
+        with lock:
+            health[message.node] = message
+
+    def on_status(sample: zenoh.Sample) -> None:
+        with lock:
+            statuses.append(TrialStatus.from_bytes(sample.payload))
+
+    def finished() -> TrialStatus | None:
+        with lock:
+            done = [s for s in statuses if s.trial_id == "timing" and s.state != "running"]
+        return done[-1] if done else None
+
+    try:
+        settings = ZenohSettings(
+            listen=["tcp/127.0.0.1:0"], connect=[sim_endpoint, controller_endpoint]
+        )
+        with zenoh.open(make_config(settings)) as session:
+            session.declare_subscriber(health_key(RIG, "*"), on_health)
+            session.declare_subscriber(key(RIG, TRIAL_STATUS), on_status)
+            assert wait_for(lambda: {"sim", "controller"} <= set(health), 60), "nodes report"
+            before = health["controller"].values
+            command = TrialCommand(
+                "start",
+                trial_id="timing",
+                participant="P99",
+                condition="TLC",
+                lane_width=3.0,
+                kind="test",
+                seed=5,
+                duration=SECONDS,
+            )
+            session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())
+            assert wait_for(lambda: finished() is not None, 4 * SECONDS + 30), "trial ends"
+            assert finished().state == "finished"
+            ended = time.monotonic()
+            # health reports from after the end (the last verdicts fall 50 ms after a state)
+            assert wait_for(lambda: health["sim"].t > 0 and time.monotonic() - ended > 2.5, 10), (
+                "health after the trial"
+            )
+            sim = health["sim"].values
+            controller = health["controller"].values
+    finally:
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            try:
+                process.wait(20)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+    states = sim["steps"] + 1  # the state at t = 0, then one per step
+    assert sim["steps"] == round(SECONDS * 1000)
+    lost = sim["unanswered_states"] - sim["late_answers"]
+    assert lost == 0, f"{lost} states never answered (sim health {sim})"
+    assert controller["dropped_states"] - before["dropped_states"] == 0, controller
+    assert controller["states"] - before["states"] == states, controller
+    assert controller["answers"] - before["answers"] == states, controller

@@ -1,0 +1,99 @@
+"""The rig's timing bookkeeping without processes: the sim's round-trip accounting, the
+controller's tick schedule, and `steerlab rig-health`'s scheduler warning."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from backend.commands.rig_health import timing_warnings
+from controller.controller_node import ControllerCore, ControllerOptions
+from controller.messages import VehicleState
+from controller.motors import make_motor
+from controller.safety import SafetyLimits
+from controller.sim_node import RoundTrips
+
+
+def test_round_trips_match_a_brute_force_count():
+    rate, after = 1000.0, 0.050
+    rng = np.random.default_rng(4)
+    n = 3000
+    sent = np.arange(n) / rate
+    # answers: most within a few ms, some after the verdict, some never
+    delay = rng.exponential(0.002, n)
+    delay[rng.choice(n, 40, replace=False)] = 0.2  # late
+    lost = rng.choice(n, 25, replace=False)
+    delay[lost] = np.inf
+    events = [(t, 0, seq) for seq, t in enumerate(sent)]
+    events += [(sent[s] + delay[s], 1, s) for s in range(n) if np.isfinite(delay[s])]
+    trips = RoundTrips(rate, after)
+    for t, kind, seq in sorted(events):
+        (trips.answered if kind else trips.sent)(seq, t)
+    report = trips.window()
+    lag = trips.lag
+    judged = np.arange(n) < n - lag  # the last `lag` states have no verdict yet
+    # a state is judged when state seq + lag goes out, at sent[seq + lag]
+    verdict_time = sent + lag / rate
+    unanswered = judged & ~(sent + delay < verdict_time)
+    late = unanswered & np.isfinite(delay)
+    on_time = ~unanswered & np.isfinite(delay) & (sent + delay < verdict_time)
+    assert report["unanswered_states"] == unanswered.sum()
+    assert report["late_answers"] == late.sum()
+    never = judged & ~np.isfinite(delay)
+    assert report["unanswered_states"] - report["late_answers"] == never.sum()
+    on_time_delays = np.sort(delay[on_time | (~judged & np.isfinite(delay))]) * 1e3
+    assert report["round_trip_max_ms"] == pytest.approx(on_time_delays[-1], abs=1e-6)
+    assert report["round_trip_p50_ms"] == pytest.approx(np.percentile(on_time_delays, 50), abs=0.05)
+
+
+def test_round_trips_restart_ignores_answers_to_the_previous_trial():
+    trips = RoundTrips(1000.0)
+    for seq in range(10):
+        trips.sent(seq, seq * 0.001)
+    trips.restart()
+    trips.answered(5, 0.02)  # an answer to the old trial's state 5
+    report = trips.window()
+    assert math.isnan(report["round_trip_max_ms"]) and report["unanswered_states"] == 0
+
+
+def test_controller_ticks_only_when_the_watchdog_could_trip():
+    limits = SafetyLimits(watchdog_timeout=0.020)
+    core = ControllerCore(
+        ControllerOptions(condition="REF", limits=limits, tick_period=0.001),
+        make_motor("sim"),
+        0.0,
+    )
+    assert core.next_tick(0.0) == 0.001  # no state yet: the watchdog ticks
+    state = VehicleState(
+        seq=0,
+        t=0.0,
+        s=0.0,
+        lateral_offset=0.1,
+        heading_error=0.0,
+        speed=30.0,
+        yaw_rate=0.0,
+        road_curvature=0.0,
+        lane_width=3.0,
+        steering_wheel_angle=0.0,
+    )
+    core.handle_state(state.to_bytes(), 1.0)
+    assert core.next_tick(1.0) == 1.020  # states flow: sleep until it could trip
+    assert core.next_tick(1.030) == 1.031  # stale: tick through the ramp
+
+
+def test_rig_health_warns_about_a_tail_on_the_normal_scheduler_only():
+    tail = {"steps_window": 1000, "late_steps_window": 20, "unanswered_window": 0}
+    quiet = {"steps_window": 1000, "late_steps_window": 1, "round_trip_p99_ms": 1.2}
+    [warning] = timing_warnings({"sim": {**tail, "realtime_priority": 0}, "controller": {}})
+    assert "20 of 1000 sim steps late" in warning and "--realtime-priority" in warning
+    assert timing_warnings({"sim": {**quiet, "realtime_priority": 0}}) == []
+    on_fifo = {"sim": {**tail, "realtime_priority": 10}, "controller": {"realtime_priority": 10}}
+    assert timing_warnings(on_fifo) == []
+    only_sim = {"sim": {"unanswered_window": 3, "realtime_priority": 10}}
+    assert timing_warnings(only_sim) == []  # the sim has its priority, no controller reported
+    [warning] = timing_warnings(
+        {"sim": {"unanswered_window": 3, "realtime_priority": 10}, "controller": {}}
+    )
+    assert "controller on the normal scheduler" in warning and "3 states unanswered" in warning
