@@ -344,9 +344,11 @@ def sim_trial(trial_seconds: float | None, root: Path | None = None) -> dict[str
                 health_key(RIG, "controller"),
                 lambda s: ctl_health.append(Health.from_bytes(s.payload)),
             )
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + 120
             while not (health and ctl_health) and time.monotonic() < deadline:
                 time.sleep(0.1)
+            if not (health and ctl_health):
+                raise RuntimeError("the sim and controller did not report health in 120 s")
             command = TrialCommand(
                 "start",
                 trial_id="bench",
@@ -368,7 +370,8 @@ def sim_trial(trial_seconds: float | None, root: Path | None = None) -> dict[str
     rates = [h.values["step_rate_hz"] for h in running[1:]]  # the first window is partial
     steps = last["steps"]
     controller_last = ctl_health[-1].values if ctl_health else {}
-    window_p99 = [h.values.get("round_trip_p99_ms") or math.nan for h in running]
+    window_p99 = [h.values.get("round_trip_p99_ms") for h in running]
+    window_p99 = [v for v in window_p99 if isinstance(v, float) and math.isfinite(v)]
     return {
         "simulated_s": final.t,
         "wall_s": wall,
@@ -383,7 +386,7 @@ def sim_trial(trial_seconds: float | None, root: Path | None = None) -> dict[str
         "controller_dropped": controller_last.get("dropped_states", math.nan),
         "unanswered": last.get("unanswered_states", math.nan),
         "late_answers": last.get("late_answers", math.nan),
-        "round_trip_p99_ms": float(np.nanmedian(window_p99)) if window_p99 else math.nan,
+        "round_trip_p99_ms": float(np.median(window_p99)) if window_p99 else math.nan,
     }
 
 
