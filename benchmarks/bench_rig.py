@@ -45,6 +45,7 @@ from controller.drive import DriveSpec
 from controller.messages import GuidanceCommand, Health, TrialCommand, TrialStatus, VehicleState
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
+    RIG_CONGESTION_CONTROL,
     TRIAL_COMMAND,
     TRIAL_STATUS,
     VEHICLE_STATE,
@@ -193,7 +194,7 @@ class Responder:
         self.health: list[Health] = []
         self.publisher = session.declare_publisher(
             key(rig, VEHICLE_STATE),
-            congestion_control=zenoh.CongestionControl.DROP,
+            congestion_control=getattr(zenoh.CongestionControl, RIG_CONGESTION_CONTROL),
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )

@@ -20,7 +20,13 @@ import zenoh
 
 from backend.core.config import ZenohSettings
 from controller.messages import GuidanceCommand
-from controller.zenoh_session import GUIDANCE_TORQUE, VEHICLE_STATE, key, make_config
+from controller.zenoh_session import (
+    GUIDANCE_TORQUE,
+    RIG_CONGESTION_CONTROL,
+    VEHICLE_STATE,
+    key,
+    make_config,
+)
 
 SEQ_AND_T = struct.Struct("<2xQd")
 """The start of every `VehicleState`: the two-byte header, then seq and t."""
@@ -40,7 +46,7 @@ def main() -> int:
     with zenoh.open(make_config(settings)) as session:
         publisher = session.declare_publisher(
             key(args.rig, GUIDANCE_TORQUE),
-            congestion_control=zenoh.CongestionControl.DROP,
+            congestion_control=getattr(zenoh.CongestionControl, RIG_CONGESTION_CONTROL),
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )

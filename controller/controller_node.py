@@ -59,6 +59,7 @@ from controller.safety import SafetyFilter, SafetyLimits
 from controller.vocabulary import check_law
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
+    RIG_CONGESTION_CONTROL,
     TRIAL_COMMAND,
     VEHICLE_STATE,
     WHEEL_STATE,
@@ -341,7 +342,7 @@ def main(
     with zenoh.open(config) as session, motor:
         torque_publisher = session.declare_publisher(
             key(rig, GUIDANCE_TORQUE),
-            congestion_control=zenoh.CongestionControl.DROP,
+            congestion_control=getattr(zenoh.CongestionControl, RIG_CONGESTION_CONTROL),
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )

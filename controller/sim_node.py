@@ -60,6 +60,7 @@ from controller.messages import (
 from controller.safety import SafetyFilter, SafetyLimits
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
+    RIG_CONGESTION_CONTROL,
     TELEMETRY,
     TRIAL_COMMAND,
     TRIAL_STATUS,
@@ -576,7 +577,7 @@ def main(
     with zenoh.open(config) as session:
         state_publisher = session.declare_publisher(
             key(rig, VEHICLE_STATE),
-            congestion_control=zenoh.CongestionControl.DROP,
+            congestion_control=getattr(zenoh.CongestionControl, RIG_CONGESTION_CONTROL),
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )

@@ -34,7 +34,15 @@ NODE_ENDPOINTS: dict[str, str] = {
 """Fixed loopback endpoint each rig node listens on by default."""
 
 REAL_TIME_QUEUE_BATCHES = 16
-"""Send-queue batches of zenoh's real-time priority (zenoh's default: 2)."""
+"""Send-queue batches of zenoh's real-time priority (zenoh's default: 2, its maximum: 16)."""
+
+RIG_CONGESTION_CONTROL = "BLOCK"
+"""Congestion control of `vehicle/state` and `guidance/torque` (a `zenoh.CongestionControl`
+name). With DROP, zenoh drops a message after 1 ms without room in the send queue, which
+on a busy PC lost states and torques for good (`benchmarks/bench_rig.py`: "never
+answered" though the controller had the state). BLOCK makes such a message late instead
+(the sim counts it: stale torque, late answer). The price: a peer that stops reading but
+keeps its link open stalls the put until zenoh closes that link (5 s)."""
 
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 """Where every other process listens by default (a free port, advertised by gossip)."""
@@ -134,10 +142,9 @@ def make_config(zenoh_settings: ZenohSettings, *, node: str | None = None) -> ze
         # Gossip over the open links is what turns the star of default connections into a
         # full mesh of peers (see the module docstring); it never leaves those links.
         _insert(config, "scouting/gossip/enabled", True)
-        # The 1 kHz keys go out as express real-time messages, a batch each. zenoh's default
-        # queue of 2 batches per priority, dropped after 1 ms, loses them whenever its one
-        # sending thread misses a millisecond on a busy machine (bench_rig.py: states "never
-        # reached" the controller); 16 batches ride out such a gap.
+        # The 1 kHz keys go out as express real-time messages, a batch each; zenoh's default
+        # queue holds 2 batches per priority. 16 (zenoh's maximum) ride out a 16 ms gap of
+        # its one sending thread before a put has to wait (`RIG_CONGESTION_CONTROL`).
         _insert(config, "transport/link/tx/queue/size/real_time", REAL_TIME_QUEUE_BATCHES)
     return config
 

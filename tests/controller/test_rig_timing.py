@@ -113,7 +113,9 @@ def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
     states = sim["steps"] + 1  # the state at t = 0, then one per step
     assert sim["steps"] == round(SECONDS * 1000)
     lost = sim["unanswered_states"] - sim["late_answers"]
-    assert lost == 0, f"{lost} states never answered (sim health {sim})"
-    assert controller["dropped_states"] - before["dropped_states"] == 0, controller
+    never_reached = controller["dropped_states"] - before["dropped_states"]
+    where = f"{never_reached} never reached the controller; sim {sim}; controller {controller}"
+    assert lost == 0, f"{lost} states never answered ({where})"
+    assert never_reached == 0, where
     assert controller["states"] - before["states"] == states, controller
     assert controller["answers"] - before["answers"] == states, controller
