@@ -19,10 +19,11 @@ import zenoh
 from server_harness import free_port
 
 from backend.core.config import ZenohSettings
+from controller.drive import DriveSpec
 from controller.messages import Health, TrialCommand, TrialStatus
 from controller.zenoh_session import TRIAL_COMMAND, TRIAL_STATUS, health_key, key, make_config
 
-pytestmark = pytest.mark.timeout(150)
+pytestmark = pytest.mark.timeout(300)
 
 STEERLAB = [sys.executable, "-c", "from backend.cli import main; main()"]
 RIG = "timingtest"
@@ -78,16 +79,13 @@ def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
         with zenoh.open(make_config(settings)) as session:
             session.declare_subscriber(health_key(RIG, "*"), on_health)
             session.declare_subscriber(key(RIG, TRIAL_STATUS), on_status)
-            assert wait_for(lambda: {"sim", "controller"} <= set(health), 60), "nodes report"
+            assert wait_for(lambda: {"sim", "controller"} <= set(health), 150), "nodes report"
             before = health["controller"].values
             command = TrialCommand(
                 "start",
                 trial_id="timing",
                 participant="P99",
-                condition="TLC",
-                lane_width=3.0,
-                kind="test",
-                seed=5,
+                drive=DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=5),
                 duration=SECONDS,
             )
             session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())

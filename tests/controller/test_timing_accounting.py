@@ -61,7 +61,7 @@ def test_round_trips_restart_ignores_answers_to_the_previous_trial():
 def test_controller_ticks_only_when_the_watchdog_could_trip():
     limits = SafetyLimits(watchdog_timeout=0.020)
     core = ControllerCore(
-        ControllerOptions(condition="REF", limits=limits, tick_period=0.001),
+        ControllerOptions(law="ref", limits=limits, tick_period=0.001),
         make_motor("sim"),
         0.0,
     )
