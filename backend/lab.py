@@ -50,47 +50,13 @@ from backend.errors import ConflictError, NotFoundError
 from backend.guidance_watch import GuidanceWatch
 from backend.models import Alert, Trial, TrialRun
 from backend.recorder import Recorder
+from backend.run_monitor import NODE_TIMEOUT, RunMonitor
 from backend.trial_launch import plan_launch
 from controller.messages import Health, Telemetry, TrialCommand, TrialStatus
 
 __all__ = ["Lab"]
 
 log = logging.getLogger(__name__)
-
-TERMINAL_STATES = ("finished", "stopped", "aborted", "error")
-
-NODE_TIMEOUT = 3.0
-"""A rig node whose last health report is older than this is lost [s] (it reports at 1 Hz)."""
-
-
-RIG_NODES = ("sim", "controller")
-
-REQUESTED_OUTCOMES = {
-    "stop": "stopped",
-    "abort": "aborted",
-    "estop": "emergency_stop",
-    "reset": "reset",
-    "session_stop": "session_stopped",
-}
-"""The end state of a run the rig ended on the experimenter's command, by that command: the
-sim only knows stopped/aborted, the data keeps which button it was."""
-
-
-@dataclasses.dataclass
-class _ActiveRun:
-    run_id: int
-    rig_trial_id: str
-    session_id: int
-    started_monotonic: float
-    confirmed: bool = False
-    ending: bool = False
-    lost: dict[str, float] = dataclasses.field(default_factory=dict)
-    """Rig nodes lost during the run → trial time [s] of the rig's latest status then."""
-    guided: bool = False
-    """The condition applies a guidance torque (REF/TLC), so the controller must answer."""
-    requested: str | None = None
-    """The experimenter's last command for the run: stop, abort, estop, reset, or
-    session_stop (the session was stopped); names the outcome (`REQUESTED_OUTCOMES`)."""
 
 
 class Lab:
@@ -107,7 +73,7 @@ class Lab:
         self.factory = factory
         self.recorder = Recorder(settings.data_dir)
         self._lock = threading.RLock()
-        self._active: _ActiveRun | None = None
+        self._active: RunMonitor | None = None
         self.latest_status: TrialStatus | None = None
         self.latest_status_at: float | None = None
         self.latest_telemetry: dict[str, Any] | None = None
@@ -246,7 +212,7 @@ class Lab:
                 )
                 run_id = run.id
                 session_id = ps.id
-            self._active = _ActiveRun(
+            self._active = RunMonitor(
                 run_id, rig_trial_id, session_id, time.monotonic(), guided=drive.guided
             )
             self.guidance_watch.clear()
@@ -298,49 +264,17 @@ class Lab:
         self.latest_status_at = time.monotonic()
         with self._lock:
             active = self._active
-            if active is None or status.trial_id != active.rig_trial_id or active.ending:
+            if active is None or not active.concerns(status):
                 return
             if active.guided and status.state == "running":
                 self.guidance_watch.observe(self.latest_status_at, status)
-            if status.state == "running" and not active.confirmed:
-                active.confirmed = True
+            decision = active.on_status(status)
+            if decision == "confirmed":
                 with session_scope(self.factory) as db:
                     run = db.get(TrialRun, active.run_id)
                     run.status = "running"
-            elif status.state in TERMINAL_STATES:
-                active.ending = True
-                end_state, message = status.state, status.message
-                if end_state in ("stopped", "aborted") and active.requested is not None:
-                    end_state = REQUESTED_OUTCOMES[active.requested]
-                # One rule for a lost controller, however late it died: the sim measures
-                # how long the guided drive went without a fresh torque.
-                if (
-                    end_state == "finished"
-                    and active.guided
-                    and status.unguided_time > self.settings.server.unguided_limit
-                ):
-                    end_state = "controller_lost"
-                    lost_at = active.lost.get("controller")
-                    since = (
-                        f"the controller stopped reporting at t = {lost_at:.1f} s; "
-                        if lost_at is not None
-                        else ""
-                    )
-                    message = (
-                        f"{since}{status.unguided_time:.2f} s of the drive had no guidance "
-                        f"torque from the controller ({status.message})"
-                    )
-                elif (
-                    end_state == "finished"
-                    and active.guided
-                    and status.forced_zero_time > self.settings.server.unguided_limit
-                ):
-                    end_state = "guidance_zeroed"
-                    message = (
-                        f"the controller's safety layer held the guidance torque at zero for "
-                        f"{status.forced_zero_time:.2f} s of the drive (emergency stop, "
-                        f"watchdog or invalid input; see the safety_flags column)"
-                    )
+            elif decision == "ended":
+                end_state, message = active.outcome(status, self.settings.server.unguided_limit)
                 timer = threading.Timer(
                     self.settings.server.trial_grace,
                     self._end_run,
@@ -373,7 +307,7 @@ class Lab:
 
     # -- ending ----------------------------------------------------------------------------
 
-    def _end_run(self, active: _ActiveRun, end_state: str, message: str) -> None:
+    def _end_run(self, active: RunMonitor, end_state: str, message: str) -> None:
         with self._lock:
             if self._active is not active:
                 return
@@ -410,14 +344,7 @@ class Lab:
             self._check_nodes()
             with self._lock:
                 active = self._active
-                stale = (
-                    active is not None
-                    and not active.confirmed
-                    and not active.ending
-                    and time.monotonic() - active.started_monotonic > timeout
-                )
-                if stale:
-                    active.ending = True
+                stale = active is not None and active.start_overdue(time.monotonic(), timeout)
             if stale:
                 self._end_run(
                     active, "no_rig", f"the rig did not confirm the start within {timeout:g} s"
@@ -428,22 +355,13 @@ class Lab:
         now = time.monotonic()
         with self._lock:
             active = self._active
-            if active is None or not active.confirmed or active.ending:
+            if active is None:
                 return
-            newly_lost = []
-            for node in RIG_NODES:
-                entry = self.health.get(node)
-                last = entry[1] if entry is not None else active.started_monotonic
-                if node not in active.lost and now - max(last, active.started_monotonic) > (
-                    NODE_TIMEOUT
-                ):
-                    status = self.latest_status
-                    t = status.t if status and status.trial_id == active.rig_trial_id else 0.0
-                    active.lost[node] = t
-                    newly_lost.append(node)
+            status = self.latest_status
+            t = status.t if status and status.trial_id == active.rig_trial_id else 0.0
+            last_health = {node: at for node, (_, at) in dict(self.health).items()}
+            newly_lost = active.lost_nodes(now, last_health, t)
             sim_lost = "sim" in newly_lost
-            if sim_lost:
-                active.ending = True
         for node in newly_lost:
             log.error("rig node %s lost during trial %s", node, active.rig_trial_id)
             with session_scope(self.factory) as db:

@@ -21,10 +21,11 @@ from fastapi.testclient import TestClient
 from backend.commands import run as run_command
 from backend.core.config import ServerSettings, Settings
 from backend.db import make_engine, make_session_factory, session_scope, upgrade_database
-from backend.lab import NODE_TIMEOUT, Lab, _ActiveRun
+from backend.lab import Lab
 from backend.main import create_app
 from backend.models import Alert, Participant, ParticipantSession, Study, Trial, TrialRun
 from backend.recorder import Recorder
+from backend.run_monitor import NODE_TIMEOUT, RunMonitor
 from controller.messages import Health, Telemetry, TrialStatus
 from controller.telemetry_io import TELEMETRY_COLUMNS, read_telemetry
 
@@ -80,7 +81,7 @@ def test_live_readout_is_strict_json_despite_nan_in_health(tmp_path: Path) -> No
     assert entry["values"] == {"x": None, "nested": {"y": None}, "list": [None, 1.5]}
 
 
-def _lab_with_running_run(tmp_path: Path) -> tuple[Lab, _ActiveRun]:
+def _lab_with_running_run(tmp_path: Path) -> tuple[Lab, RunMonitor]:
     from protocols import load_protocol
 
     factory = _factory(tmp_path)
@@ -118,7 +119,7 @@ def _lab_with_running_run(tmp_path: Path) -> tuple[Lab, _ActiveRun]:
     lab = Lab(Settings(data_dir=tmp_path), factory, connect_rig=False)
     lab.recorder.open("telemetry/P01/r1", {"participant": "P01"})
     started = time.monotonic() - NODE_TIMEOUT - 1.0
-    active = _ActiveRun(ids[0], "R1", ids[1], started, confirmed=True)
+    active = RunMonitor(ids[0], "R1", ids[1], started, confirmed=True)
     lab._active = active
     lab.on_status(TrialStatus("R1", "running", t=2.5))
     return lab, active
