@@ -115,6 +115,9 @@ class ControllerCore:
         """The running trial's drive (None before the first start: man, or the fixed law,
         on the state's lane width)."""
         self.law = options.law or "man"
+        self._drive_answered = False
+        """Whether a state was answered with the current drive (then a restart of `seq` is
+        the next trial's)."""
         self.start = start
         self.last_state: VehicleState | None = None
         self.malformed = 0
@@ -196,6 +199,12 @@ class ControllerCore:
         previous = self.last_state
         if previous is not None and state.seq > previous.seq + 1:
             self.dropped_states += state.seq - previous.seq - 1
+        if previous is not None and state.seq < previous.seq and self._drive_answered:
+            # A new trial's states (seq starts again) before its start command reached us:
+            # the last trial's drive is not this one's, so none until the command comes (the
+            # sim applies no torque of the wrong law meanwhile).
+            self.drive, self.law = None, self.options.law or "man"
+        self._drive_answered = self.drive is not None
         self.last_state = state
         self._last_state_received = now
         self.states += 1
@@ -236,6 +245,7 @@ class ControllerCore:
         elif command.action == "start":
             self.drive = command.drive
             self.law = self.options.law or command.drive.law
+            self._drive_answered = False
             log.info(
                 "trial %s: law %s %s on %g m",
                 command.trial_id,

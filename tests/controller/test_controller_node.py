@@ -338,3 +338,22 @@ def test_node_with_evdev_wheel_publishes_wheel_state_and_drives_the_effect():
     finally:
         stop.set()
         node.join(timeout=10)
+
+
+def test_a_new_trial_s_states_before_its_command_are_not_refused():
+    """The sim may start the next trial (seq from 0 again) before the controller has its
+    start command: the last trial's drive (another width) must not refuse those states."""
+    core = core_for(None, max_torque_rate=1000.0)
+    core.handle_trial_command(start_command("tlc", lane_width=3.0), 0.0)
+    for k in range(20):
+        core.handle_state(state(k), k * DT)
+    early = [core.handle_state(state(k, lane_width=5.0), (20 + k) * DT) for k in range(5)]
+    assert not any(a.flags & GuidanceFlags.WIDTH_MISMATCH for a in early)
+    assert all(a.law == "man" and a.torque == 0.0 for a in early)
+    core.handle_trial_command(start_command("tlc", lane_width=5.0), 25 * DT)
+    answer = core.handle_state(state(5, lane_width=5.0), 26 * DT)
+    assert answer.law == "tlc" and not answer.flags & GuidanceFlags.WIDTH_MISMATCH
+    # a command that comes before the new trial's first state is kept for it
+    core.handle_trial_command(start_command("tlc", lane_width=3.0), 27 * DT)
+    answer = core.handle_state(state(0), 28 * DT)
+    assert answer.law == "tlc" and not answer.flags & GuidanceFlags.WIDTH_MISMATCH
