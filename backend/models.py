@@ -21,6 +21,7 @@ __all__ = [
     "AuditEntry",
     "Experimenter",
     "LoginSession",
+    "Note",
     "Participant",
     "ParticipantSession",
     "QuestionnaireResponse",
@@ -71,6 +72,8 @@ class Study(Base):
     description: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
     created_by: Mapped[str] = mapped_column(String(64))
+    archived_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime(), default=None)
+    """When the study was archived: read-only from then on, hidden from the studies list."""
 
     participants: Mapped[list[Participant]] = relationship(back_populates="study")
 
@@ -239,3 +242,17 @@ class AuditEntry(Base):
     action: Mapped[str] = mapped_column(String(64))
     target: Mapped[str] = mapped_column(String(128), default="")
     detail: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+
+
+class Note(Base):
+    """An experimenter's time-stamped note on a session, or on one drive of it (exported)."""
+
+    __tablename__ = "notes"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id"))
+    trial_id: Mapped[int | None] = mapped_column(ForeignKey("trials.id"), default=None)
+    """The drive the note is about; None for the session as a whole."""
+    author: Mapped[str] = mapped_column(String(96))
+    text: Mapped[str] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)

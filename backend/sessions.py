@@ -27,7 +27,7 @@ from functools import lru_cache
 from typing import Any, Literal
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, object_session
 
 from backend import questionnaires
 from backend.audit import audit
@@ -35,6 +35,7 @@ from backend.db import utcnow
 from backend.errors import ConflictError, NotFoundError
 from backend.models import (
     Alert,
+    Note,
     Participant,
     ParticipantSession,
     QuestionnaireResponse,
@@ -191,8 +192,33 @@ def usage_counts(db: Session, study: Study) -> list[int]:
     return counts
 
 
+def require_writable(study: Study) -> None:
+    """An archived study is read-only."""
+    if study.archived_at is not None:
+        raise ConflictError(f"study {study.name!r} is archived (read-only)")
+
+
+def archive_study(db: Session, study: Study, archived: bool, actor: str) -> None:
+    """Archive a study whose sessions have all ended (read-only from then on), or reopen it."""
+    if archived and study.archived_at is None:
+        running = [
+            p.code
+            for p in study.participants
+            if p.session is not None and p.session.state in ("active", "stop_pending")
+        ]
+        if running:
+            raise ConflictError(
+                f"sessions of {', '.join(running[:5])} are still open: finish or stop them first"
+            )
+        study.archived_at = utcnow()
+    elif not archived:
+        study.archived_at = None
+    audit(db, actor, "study.archive" if archived else "study.unarchive", f"study:{study.id}")
+
+
 def create_participant(db: Session, study: Study, code: str, actor: str) -> Participant:
     """Register a participant: least-used sequence, its session and its planned trials."""
+    require_writable(study)
     if not PARTICIPANT_CODE_PATTERN.match(code):
         raise ValueError(
             f"participant code {code!r} is not pseudonymous: use 2-16 upper-case letters, "
@@ -271,6 +297,67 @@ def record_demographics(
     participant.age, participant.gender, participant.licence_years = age, gender, licence_years
     _advance(ps)
     audit(db, actor, "session.demographics", f"session:{ps.id}")
+
+
+def edit_demographics(
+    db: Session, ps: ParticipantSession, age: int, gender: str, licence_years: float, actor: str
+) -> None:
+    """Correct the demographics after their step (the old and new values are audited)."""
+    require_writable(ps.participant.study)
+    if ps.consent_at is None or current_step(ps).kind in ("consent", "demographics"):
+        raise ConflictError("the demographics are entered at their step, not edited before it")
+    participant = ps.participant
+    before = {
+        "age": participant.age,
+        "gender": participant.gender,
+        "licence": participant.licence_years,
+    }
+    participant.age, participant.gender, participant.licence_years = age, gender, licence_years
+    after = {"age": age, "gender": gender, "licence": licence_years}
+    audit(
+        db,
+        actor,
+        "participant.demographics_edit",
+        f"participant:{participant.id}",
+        before=before,
+        after=after,
+    )
+
+
+def add_note(
+    db: Session, ps: ParticipantSession, text: str, trial_index: int | None, actor: str
+) -> Note:
+    """A time-stamped note on the session, or on its drive ``trial_index`` (0-based)."""
+    require_writable(ps.participant.study)
+    if not text.strip():
+        raise ValueError("a note needs some text")
+    trial = trial_at(ps, trial_index) if trial_index is not None else None
+    note = Note(
+        session_id=ps.id,
+        trial_id=trial.id if trial else None,
+        author=actor,
+        text=text.strip(),
+    )
+    db.add(note)
+    db.flush()
+    audit(db, actor, "note.add", f"session:{ps.id}", note=note.id, trial=trial_index)
+    return note
+
+
+def note_rows(db: Session, ps: ParticipantSession) -> list[dict[str, Any]]:
+    """The session's notes, oldest first; ``drive`` is 1-based, None for the session."""
+    index = {t.id: t.index for t in ps.trials}
+    notes = db.scalars(select(Note).where(Note.session_id == ps.id).order_by(Note.id))
+    return [
+        {
+            "id": n.id,
+            "drive": index[n.trial_id] + 1 if n.trial_id is not None else None,
+            "author": n.author,
+            "text": n.text,
+            "created_at": n.created_at.isoformat(),
+        }
+        for n in notes
+    ]
 
 
 def end_break(db: Session, ps: ParticipantSession, actor: str, *, early: bool = False) -> None:
@@ -571,13 +658,13 @@ def session_view(ps: ParticipantSession) -> dict[str, Any]:
             "licence_years": participant.licence_years,
         },
         "consent_at": ps.consent_at.isoformat() if ps.consent_at else None,
+        "notes": note_rows(object_session(ps), ps),
+        "read_only": participant.study.archived_at is not None,
     }
     return view
 
 
 def _responses(ps: ParticipantSession) -> list[QuestionnaireResponse]:
-    from sqlalchemy.orm import object_session
-
     db = object_session(ps)
     return list(
         db.scalars(select(QuestionnaireResponse).where(QuestionnaireResponse.session_id == ps.id))

@@ -2,7 +2,7 @@
 
 The trials table (every trial with a kept run: the finished one, or the accepted partial
 one, with the law its run was sent), the raw questionnaire answers in long format, the
-participants, and the ``backend.analysis.export.StudyData`` of the export bundle. The
+participants, the experimenter's notes, and the ``backend.analysis.export.StudyData`` of the export bundle. The
 export routes, the statistics pages and the CLI all read a study through these functions;
 none builds its own tables.
 """
@@ -38,9 +38,10 @@ def trial_rows(study: Study) -> list[dict[str, Any]]:
                     "kind": trial.kind,
                     "file": run.telemetry_path,
                     "law": (run.drive or {}).get("law", laws[trial.condition]),
-                    "sequence": participant.sequence_index,
-                    "block": trial.block,
-                    "trial": trial.index,
+                    # numbered from 1, as the console shows them ("Drive 1 of 9")
+                    "sequence": participant.sequence_index + 1,
+                    "block": trial.block + 1,
+                    "trial": trial.index + 1,
                     "ended_early": run.status != "finished",
                     "rows": run.rows,
                     "session_state": ps.state,
@@ -69,7 +70,7 @@ def answer_rows(db, study: Study) -> list[dict[str, Any]]:
                         "condition": trial.condition,
                         "lane_width": trial.lane_width,
                         "kind": trial.kind,
-                        "trial": trial.index,
+                        "trial": trial.index + 1,
                         "questionnaire": response.questionnaire,
                         "item": item,
                         "value": value,
@@ -84,7 +85,7 @@ def participant_rows(study: Study) -> list[dict[str, Any]]:
     return [
         {
             "participant": p.code,
-            "sequence": p.sequence_index,
+            "sequence": p.sequence_index + 1,
             "age": p.age,
             "gender": p.gender,
             "licence_years": p.licence_years,
@@ -92,6 +93,16 @@ def participant_rows(study: Study) -> list[dict[str, Any]]:
             "stop_reason": p.session.stop_reason,
         }
         for p in sorted(study.participants, key=lambda p: p.id)
+    ]
+
+
+def note_rows(db, study: Study) -> list[dict[str, Any]]:
+    """The experimenter's notes, one row each: participant, drive (1-based, or empty for the
+    session), author, text, time."""
+    return [
+        {"participant": p.code, **row}
+        for p in sorted(study.participants, key=lambda p: p.id)
+        for row in sessions.note_rows(db, p.session)
     ]
 
 
@@ -111,6 +122,10 @@ def study_data(db, study: Study, data_dir: Path, protocol_file: Path, exported_b
         telemetry_dir=data_dir,
         participants=pd.DataFrame(participant_rows(study)),
         questionnaires=pd.DataFrame(answers) if answers else None,
+        notes=pd.DataFrame(
+            note_rows(db, study),
+            columns=["participant", "id", "drive", "author", "text", "created_at"],
+        ),
         protocol=protocol_file,
         name=f"study{study.id}",
         metadata={"study": study.name, "exported_by": exported_by},

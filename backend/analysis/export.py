@@ -6,6 +6,7 @@ database. `export_bundle` writes:
 
     README.txt                      what is where, and how to rerun
     participants.csv                participant, sequence, ...
+    notes.csv                       the experimenter's notes per session and drive (if any)
     trials.csv                      one row per trial; `file` points into telemetry/
     measures.csv                    the measures table (input of `steerlab analyze`)
     questionnaires_raw.csv          one row per item answer (if any)
@@ -102,6 +103,8 @@ class StudyData:
     participants: pd.DataFrame | None = None
     measures: pd.DataFrame | None = None
     questionnaires: pd.DataFrame | None = None
+    notes: pd.DataFrame | None = None
+    """The experimenter's time-stamped notes (participant, drive or empty, author, text)."""
     protocol: str | Path | None = "oudshoorn2018"
     """Protocol name (shipped) or path of its YAML file."""
     name: str = "study"
@@ -244,6 +247,8 @@ def build_bundle_folder(
     if participants is None:
         participants = trials[["participant"]].drop_duplicates()
     participants.to_csv(out / "participants.csv", index=False)
+    if study.notes is not None:
+        study.notes.to_csv(out / "notes.csv", index=False)
 
     # Measures: recomputed from the source telemetry with the declared settings unless given.
     measures = study.measures

@@ -38,6 +38,8 @@ class StudyPublic(BaseModel):
     created_by: str
     participants: int
     target_participants: int | None
+    archived_at: dt.datetime | None = None
+    """When the study was archived (read-only); None while it runs."""
 
 
 class StudyDetail(StudyPublic):
@@ -87,6 +89,17 @@ class StopCreate(Strict):
     reason: Literal["withdrew", "aborted"]
     """withdrew (the participant's wish) or aborted (the experimenter's decision)."""
     detail: str = Field(default="", max_length=2000)
+
+
+class NoteCreate(Strict):
+    text: str = Field(min_length=1, max_length=4000)
+    trial_index: int | None = Field(default=None, ge=0)
+    """The drive (0-based index) the note is about; None for the whole session."""
+
+
+class ArchiveSet(Strict):
+    archived: bool
+    """True archives the study (read-only), False reopens it."""
 
 
 class ReasonCreate(Strict):

@@ -72,6 +72,9 @@ class Experimenter:
     def post(self, path: str, json=None, **kw):
         return self.client.post(path, json=json, headers={"X-CSRF-Token": self.csrf}, **kw)
 
+    def put(self, path: str, json=None, **kw):
+        return self.client.put(path, json=json, headers={"X-CSRF-Token": self.csrf}, **kw)
+
     def ok(self, method: str, path: str, json=None) -> dict:
         response = self.get(path) if method == "GET" else self.post(path, json)
         status = response.status_code
@@ -661,3 +664,58 @@ def test_repeated_failed_logins_are_429(tmp_path: Path) -> None:
         for _ in range(10):
             client.post("/api/tablet/pair", json={"code": "AAAAAA"})
         assert client.post("/api/tablet/pair", json={"code": "AAAAAA"}).status_code == 429
+
+
+# ---------------------------------------------------------------------------------------
+# a lab's records: notes, corrected demographics, archived studies
+
+
+def test_demographics_are_corrected_after_their_step_and_audited(exp, app) -> None:
+    sid = new_session(exp)
+    early = exp.put(
+        f"/api/sessions/{sid}/demographics",
+        json={"age": 30, "gender": "male", "licence_years": 10},
+    )
+    assert early.status_code == 409  # entered at their step, not edited before it
+    to_first_trial(exp, sid)
+    view = exp.put(
+        f"/api/sessions/{sid}/demographics",
+        json={"age": 42, "gender": "male", "licence_years": 20},
+    ).json()
+    assert view["demographics"] == {"age": 42, "gender": "male", "licence_years": 20}
+    with session_scope(app.state.session_factory) as db:
+        entry = db.scalars(
+            select(AuditEntry).where(AuditEntry.action == "participant.demographics_edit")
+        ).all()[-1]
+        assert entry.detail["before"]["age"] == 24 and entry.detail["after"]["age"] == 42
+
+
+def test_notes_are_time_stamped_per_session_and_drive(exp) -> None:
+    sid = new_session(exp)
+    to_first_trial(exp, sid)
+    exp.ok("POST", f"/api/sessions/{sid}/notes", {"text": "glasses on"})
+    view = exp.ok("POST", f"/api/sessions/{sid}/notes", {"text": "sneezed", "trial_index": 0})
+    assert [(n["drive"], n["text"], n["author"]) for n in view["notes"]] == [
+        (None, "glasses on", "experimenter:admin"),
+        (1, "sneezed", "experimenter:admin"),
+    ]
+    bad = exp.post(f"/api/sessions/{sid}/notes", json={"text": "x", "trial_index": 99})
+    assert bad.status_code == 404
+
+
+def test_an_archived_study_is_read_only(exp) -> None:
+    study = exp.ok("POST", "/api/studies", {"name": "archive me"})["id"]
+    code = f"A{next(_codes):03d}"
+    sid = exp.ok("POST", f"/api/studies/{study}/participants", {"code": code})["session_id"]
+    open_session = exp.post(f"/api/studies/{study}/archive", json={"archived": True})
+    assert open_session.status_code == 409 and code in open_session.json()["detail"]
+    exp.ok("POST", f"/api/sessions/{sid}/stop", {"reason": "withdrew", "detail": ""})
+    archived = exp.ok("POST", f"/api/studies/{study}/archive", {"archived": True})
+    assert archived["archived_at"] is not None
+    listed = [s for s in exp.ok("GET", "/api/studies") if s["id"] == study]
+    assert listed[0]["archived_at"] is not None
+    late = exp.post(f"/api/studies/{study}/participants", json={"code": "A999"})
+    assert late.status_code == 409 and "archived" in late.json()["detail"]
+    assert exp.post(f"/api/sessions/{sid}/notes", json={"text": "late"}).status_code == 409
+    reopened = exp.ok("POST", f"/api/studies/{study}/archive", {"archived": False})
+    assert reopened["archived_at"] is None

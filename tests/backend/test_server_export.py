@@ -93,6 +93,11 @@ def test_export_bundle_from_the_database(tmp_path: Path) -> None:
                         )
                     )
                     trial.status = "completed"
+        # time-stamped notes on a session and on one of its drives travel with the export
+        note = {"text": "wheel re-centred before the drive", "trial_index": 2}
+        assert client.post(f"/api/sessions/{sid}/notes", json=note, headers=h).status_code == 201
+        session_note = {"text": "participant wore glasses"}
+        client.post(f"/api/sessions/{sid}/notes", json=session_note, headers=h)
         response = client.post("/api/studies/1/export", headers=h)
         assert response.status_code == 200, response.text
         bundle = zipfile.ZipFile(io.BytesIO(response.content))
@@ -100,6 +105,13 @@ def test_export_bundle_from_the_database(tmp_path: Path) -> None:
         assert {"trials.csv", "measures.csv", "participants.csv", "protocol.yaml"} <= names
         trials = pd.read_csv(bundle.open("trials.csv"))
         assert len(trials) == 27 and set(trials["condition"]) == {"MAN", "REF", "TLC"}
+        # numbered from 1, as the console shows drives, blocks and sequences
+        assert trials["trial"].min() == 1 and trials["trial"].max() == 9
+        assert trials["block"].min() == 1 and trials["sequence"].min() >= 1
+        notes = pd.read_csv(bundle.open("notes.csv"))
+        assert list(notes["text"]) == [note["text"], session_note["text"]]
+        assert notes["drive"].iloc[0] == 3 and pd.isna(notes["drive"].iloc[1])
+        assert set(notes["participant"]) == {"P03"} and notes["created_at"].notna().all()
         assert len([n for n in names if n.startswith("telemetry/")]) == 27
         assert "oudshoorn2018" in bundle.read("protocol.yaml").decode()
         csv = client.get("/api/studies/1/trials.csv").text

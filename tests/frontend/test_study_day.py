@@ -126,3 +126,98 @@ def test_session_page_warns_within_a_second_when_guidance_is_lost(lab, browser):
         print(f"guidance warning on the page {warned_after:.2f} s after the controller stalled")
         page.click("#btn-stop")
         wait_for(lambda: rig_idle(client), 60, "the rig after the stop")
+
+
+def _tablet_with(lab, browser, due: dict, query: str = ""):
+    """A paired tablet page whose /api/tablet/due answers ``due``."""
+    import json
+
+    context = browser.new_context(viewport={"width": 1280, "height": 800}, has_touch=True)
+    page = context.new_page()
+    page.route(
+        "**/api/tablet/due",
+        lambda route: route.fulfill(
+            status=200, content_type="application/json", body=json.dumps(due)
+        ),
+    )
+    page.goto(f"{lab.url}/tablet{query}")
+    page.evaluate(
+        "localStorage.clear(); localStorage.setItem('steerlab.tablet.token', 'test');"
+        "localStorage.setItem('steerlab.tablet.welcomed', 'test')"
+    )
+    page.reload()
+    return context, page
+
+
+def test_tablet_counts_the_break_down_and_says_when_it_is_over(lab, browser):
+    import datetime as dt
+
+    from playwright.sync_api import expect
+
+    ends = dt.datetime.now(dt.UTC) + dt.timedelta(seconds=3)
+    due = {
+        "state": "break",
+        "drive": None,
+        "questionnaire": None,
+        "break_ends_at": ends.isoformat(),
+    }
+    context, page = _tablet_with(lab, browser, due)
+    try:
+        countdown = page.locator("#break-countdown")
+        expect(countdown).to_contain_text("left")
+        expect(countdown).to_contain_text("0:0")
+        expect(countdown).to_contain_text("The break is over", timeout=10000)
+    finally:
+        context.close()
+
+
+def test_tablet_dark_theme_for_a_darkened_room(lab, browser, screenshots):
+    from playwright.sync_api import expect
+
+    from backend import questionnaires
+
+    due = {
+        "state": "questionnaire",
+        "drive": "Drive 2 of 9",
+        "break_ends_at": None,
+        "questionnaire": questionnaires.definition("nausea").public(),
+    }
+    context, page = _tablet_with(lab, browser, due, "?theme=dark")
+    try:
+        page.wait_for_selector('#screen[data-screen="nausea"]')
+        expect(page.locator("body")).to_have_class("tablet dark")
+        background = page.evaluate("getComputedStyle(document.body).backgroundColor")
+        red, green, blue = (int(v) for v in background[4:-1].split(","))
+        assert max(red, green, blue) < 40, background  # dim, not white
+        choice = page.evaluate(
+            "getComputedStyle(document.querySelector('.choice')).backgroundColor"
+        )
+        assert choice != "rgb(255, 255, 255)"
+        assert page.evaluate("document.documentElement.scrollHeight") <= 800
+        page.screenshot(path=str(screenshots / "17_tablet_dark_nausea.png"))
+        page.click("#theme-toggle")  # and back, kept on the tablet
+        expect(page.locator("body")).to_have_class("tablet")
+        assert page.evaluate("localStorage.getItem('steerlab.tablet.theme')") == "light"
+    finally:
+        context.close()
+
+
+def test_notes_and_a_demographics_correction_on_the_session_page(lab, browser):
+    from playwright.sync_api import expect
+
+    with console(lab, browser) as (page, client):
+        sid, _ = at_first_drive(client, "notes", guided=False)
+        page.goto(f"{lab.url}/console/sessions/{sid}")
+        page.fill("#note-text", "participant adjusted the seat")
+        page.select_option("#note-drive", "0")
+        page.click("#note-form button[type=submit]")
+        note = page.locator("#notes-list li").first
+        expect(note).to_contain_text("participant adjusted the seat")
+        expect(note).to_contain_text("drive 1")
+        expect(page.locator("#note-text")).to_have_value("")
+        expect(page.locator("#demographics-now")).to_contain_text("age 33")
+        page.click("#btn-edit-demographics")
+        page.fill("#e-age", "34")
+        page.click("#demographics-edit button[type=submit]")
+        expect(page.locator("#demographics-now")).to_contain_text("age 34")
+        assert client.get(f"/api/sessions/{sid}").json()["demographics"]["age"] == 34

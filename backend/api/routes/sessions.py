@@ -17,7 +17,13 @@ from backend.errors import ConflictError, ForbiddenError
 from backend.models import ParticipantSession, QuestionnaireResponse, TabletPairing
 from backend.schemas.auth import TabletCodePublic
 from backend.schemas.responses import ResponseCreate, ResponsePublic
-from backend.schemas.studies import BreakEnd, DemographicsCreate, ReasonCreate, StopCreate
+from backend.schemas.studies import (
+    BreakEnd,
+    DemographicsCreate,
+    NoteCreate,
+    ReasonCreate,
+    StopCreate,
+)
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
@@ -230,3 +236,25 @@ def tablet_unpair(session_id: int, who: ExperimenterDep, db: SessionDep) -> dict
     audit(db, who.actor, "tablet.unpair", f"session:{ps.id}", pairings=revoked)
     db.commit()
     return {"unpaired": revoked}
+
+
+@router.put("/{session_id}/demographics")
+def edit_demographics(
+    session_id: int, body: DemographicsCreate, who: ExperimenterDep, db: SessionDep
+) -> dict[str, Any]:
+    """Correct the participant's demographics after their step (old and new values audited)."""
+    ps = sessions.get_session(db, session_id)
+    sessions.edit_demographics(db, ps, body.age, body.gender, body.licence_years, who.actor)
+    db.commit()
+    return sessions.session_view(ps)
+
+
+@router.post("/{session_id}/notes", status_code=201)
+def add_note(
+    session_id: int, body: NoteCreate, who: ExperimenterDep, db: SessionDep
+) -> dict[str, Any]:
+    """A time-stamped note on the session or one of its drives (kept in the export)."""
+    ps = sessions.get_session(db, session_id)
+    sessions.add_note(db, ps, body.text, body.trial_index, who.actor)
+    db.commit()
+    return sessions.session_view(ps)

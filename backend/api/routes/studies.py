@@ -12,6 +12,7 @@ from backend.audit import audit
 from backend.errors import ConflictError, NotFoundError
 from backend.models import Study
 from backend.schemas.studies import (
+    ArchiveSet,
     ProtocolPublic,
     SequencePublic,
     StudyCreate,
@@ -34,6 +35,7 @@ def _public(study: Study) -> StudyPublic:
         created_by=study.created_by,
         participants=len(study.participants),
         target_participants=protocol.target_participants,
+        archived_at=study.archived_at,
     )
 
 
@@ -118,3 +120,14 @@ def _detail(db, study: Study) -> StudyDetail:
 def read_study(study_id: int, who: ExperimenterDep, db: SessionDep) -> StudyDetail:
     """A study with its sequences and how many participants count on each."""
     return _detail(db, get_study(db, study_id))
+
+
+@router.post("/studies/{study_id}/archive")
+def archive_study(
+    study_id: int, body: ArchiveSet, who: ExperimenterDep, db: SessionDep
+) -> StudyDetail:
+    """Archive a finished study (read-only, hidden from the list by default) or reopen it."""
+    study = get_study(db, study_id)
+    sessions.archive_study(db, study, body.archived, who.actor)
+    db.commit()
+    return _detail(db, study)

@@ -86,6 +86,8 @@ function renderSession() {
   if (view.state === "stop_pending") $("stop-rule-detail").textContent = `${view.participant_code}: ${view.stop_detail}.`;
   $("resume-card").hidden = view.state !== "stopped";
   renderStepActions();
+  renderNotes();
+  renderDemographics();
   renderBreak();
   renderTrials();
   renderControls();
@@ -207,6 +209,63 @@ function renderBreak() {
   tick();
   breakTimer = setInterval(tick, 500);
 }
+
+let notesShown = null;
+function renderNotes() {
+  const key = JSON.stringify([view.notes, view.trials.length, view.read_only]);
+  if (key === notesShown) return; // keep a half-typed note across the 2 s reloads
+  notesShown = key;
+  $("notes-list").replaceChildren(...(view.notes.length ? view.notes.map((n) => el("li", { "data-note": n.id },
+    el("span", { class: "small muted" }, `${new Date(n.created_at).toLocaleString()} · ${n.author} · ${n.drive ? `drive ${n.drive}` : "session"}`),
+    el("div", {}, n.text))) : [el("li", { class: "muted small" }, "No notes yet.")]));
+  const select = $("note-drive");
+  const chosen = select.value;
+  select.replaceChildren(el("option", { value: "" }, "the session"),
+    ...view.trials.map((t) => el("option", { value: t.index }, `drive ${t.index + 1} (${t.condition})`)));
+  select.value = chosen;
+  $("note-form").hidden = view.read_only;
+}
+
+$("note-form").addEventListener("submit", async (event) => {
+  event.preventDefault();
+  const drive = $("note-drive").value;
+  await act(`/api/sessions/${sessionId}/notes`, {
+    text: $("note-text").value, trial_index: drive === "" ? null : Number(drive),
+  });
+  if (!$("control-error").textContent) $("note-text").value = "";
+});
+
+function renderDemographics() {
+  const d = view.demographics;
+  const entered = d.age !== null && d.age !== undefined;
+  $("demographics-card").hidden = !entered;
+  if (!entered) return;
+  $("demographics-now").textContent = `age ${d.age} · ${d.gender.replaceAll("_", " ")} · licence ${d.licence_years} years`;
+  $("btn-edit-demographics").hidden = view.read_only || !$("demographics-edit").hidden;
+}
+
+$("btn-edit-demographics").addEventListener("click", () => {
+  const d = view.demographics;
+  $("e-age").value = d.age;
+  $("e-gender").value = d.gender;
+  $("e-licence").value = d.licence_years;
+  $("demographics-edit").hidden = false;
+  $("btn-edit-demographics").hidden = true;
+});
+
+$("demographics-edit").addEventListener("submit", async (event) => {
+  event.preventDefault();
+  $("control-error").textContent = "";
+  try {
+    view = await api("PUT", `/api/sessions/${sessionId}/demographics`, {
+      age: Number($("e-age").value), gender: $("e-gender").value, licence_years: Number($("e-licence").value),
+    });
+    $("demographics-edit").hidden = true;
+    renderSession();
+  } catch (err) {
+    $("control-error").textContent = err.message;
+  }
+});
 
 function renderTrials() {
   const current = view.current_step && view.current_step.trial_index;

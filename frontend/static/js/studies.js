@@ -5,14 +5,20 @@ const tbody = document.querySelector("#studies-table tbody");
 const form = document.getElementById("study-form");
 const error = document.getElementById("study-error");
 
+const showArchived = document.getElementById("show-archived");
 async function load() {
-  const studies = await api("GET", "/api/studies");
+  const all = await api("GET", "/api/studies");
+  const archived = all.filter((s) => s.archived_at).length;
+  showArchived.parentElement.hidden = !archived;
+  showArchived.nextElementSibling.textContent = `show ${archived} archived`;
+  const studies = showArchived.checked ? all : all.filter((s) => !s.archived_at);
   if (!studies.length) {
     tbody.replaceChildren(el("tr", {}, el("td", { colspan: 4, class: "muted" }, "No study yet: create one.")));
     return;
   }
   tbody.replaceChildren(...studies.map((s) => el("tr", {},
-    el("td", {}, el("a", { href: `/console/studies/${s.id}` }, s.name)),
+    el("td", {}, el("a", { href: `/console/studies/${s.id}` }, s.name),
+      s.archived_at ? el("span", { class: "badge small" }, " archived") : null),
     el("td", {}, s.protocol_name),
     el("td", { class: "num" }, s.target_participants ? `${s.participants} / ${s.target_participants}` : s.participants),
     el("td", {}, when(s.created_at)),
@@ -40,5 +46,6 @@ form.addEventListener("submit", async (event) => {
   }
 });
 
+showArchived.addEventListener("change", load);
 load();
 loadProtocols();

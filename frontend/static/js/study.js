@@ -13,6 +13,11 @@ async function loadStudy() {
   document.getElementById("study-meta").textContent =
     `Protocol ${study.protocol_name} · ${study.sequences.length} sequences · ${study.trials_per_session} drives per participant` +
     (study.target_participants ? ` · ${study.participants} of ${study.target_participants} participants` : "");
+  const archived = Boolean(study.archived_at);
+  document.getElementById("study-archived").hidden = !archived;
+  document.getElementById("btn-archive").textContent = archived ? "Reopen study" : "Archive study";
+  document.getElementById("btn-archive").dataset.archived = archived ? "true" : "false";
+  form.hidden = archived;
   document.querySelector("#sequences-table tbody").replaceChildren(...study.sequences.map((s) => el("tr", {},
     el("td", { class: "num" }, s.index + 1),
     el("td", {}, s.label),
@@ -64,6 +69,18 @@ form.addEventListener("submit", async (event) => {
   } catch (err) {
     error.textContent = err.message;
     await loadParticipants();
+  }
+});
+
+document.getElementById("btn-archive").addEventListener("click", async (event) => {
+  const archive = event.currentTarget.dataset.archived !== "true";
+  if (archive && !confirm("Archive this study? It becomes read-only and leaves the studies list.")) return;
+  document.getElementById("archive-error").textContent = "";
+  try {
+    await api("POST", `/api/studies/${studyId}/archive`, { archived: archive });
+    await loadStudy();
+  } catch (err) {
+    document.getElementById("archive-error").textContent = err.message;
   }
 });
 

@@ -8,10 +8,15 @@
 //   a retried submission once.
 // - Between questionnaires a neutral "please wait" screen polls for the next one. Condition
 //   names never reach the tablet ("Drive 2 of 9").
+// - Once per pairing a welcome screen explains the tablet and offers a practice question
+//   (never sent); a questionnaire that falls due takes precedence over it.
+// - A dark theme for a darkened simulator room (the "Dark" button, kept on the tablet).
 
 const TOKEN_KEY = "steerlab.tablet.token";
 const DRAFT_KEY = "steerlab.tablet.draft";
 const OUTBOX_KEY = "steerlab.tablet.outbox";
+const WELCOMED_KEY = "steerlab.tablet.welcomed"; // the pairing whose participant was welcomed
+const THEME_KEY = "steerlab.tablet.theme";
 const POLL_MS = 2000;
 const RETRY_MS = 3000;
 
@@ -89,8 +94,54 @@ function center(title, text, extra) {
 
 function show(key, nodes) {
   shownKey = key;
-  screen.replaceChildren(...nodes);
+  screen.replaceChildren(...nodes, themeButton());
   screen.dataset.screen = key ? key.split("|")[0] : "";
+}
+
+function applyTheme(theme) {
+  document.body.classList.toggle("dark", theme === "dark");
+  localStorage.setItem(THEME_KEY, theme);
+}
+
+function themeButton() {
+  const dark = document.body.classList.contains("dark");
+  return el("button", {
+    type: "button", class: "theme-toggle quiet", id: "theme-toggle", "aria-pressed": dark ? "true" : "false",
+    onclick: (event) => {
+      applyTheme(document.body.classList.contains("dark") ? "light" : "dark");
+      event.currentTarget.setAttribute("aria-pressed", document.body.classList.contains("dark") ? "true" : "false");
+      event.currentTarget.textContent = document.body.classList.contains("dark") ? "Light" : "Dark";
+    },
+  }, dark ? "Light" : "Dark");
+}
+
+// ---------------------------------------------------------------- welcome and practice
+
+const welcomed = () => localStorage.getItem(WELCOMED_KEY) === pairingTag();
+
+function showWelcome() {
+  const practice = el("div", { class: "practice", id: "practice" },
+    el("p", { class: "choice-prompt" }, "Practice: how comfortable is the seat right now? (This answer is not stored.)"),
+    el("div", { class: "choice-list q-item", role: "radiogroup", "data-item": "practice" },
+      ...[[1, "Comfortable"], [2, "Acceptable"], [3, "Uncomfortable"]].map(([value, label]) => el("button", {
+        type: "button", class: "choice", role: "radio", "data-value": value, "aria-checked": "false",
+        onclick: (event) => {
+          practice.querySelectorAll(".choice").forEach((b) => b.setAttribute("aria-checked", "false"));
+          event.currentTarget.setAttribute("aria-checked", "true");
+          note.textContent = "That is how it works: tap the answer that fits, then Done.";
+        },
+      }, el("span", { class: "level" }, value), el("span", {}, label)))));
+  const note = el("p", { class: "muted", id: "practice-note", "aria-live": "polite" });
+  show("welcome", [netBanner(), el("div", { class: "tablet-welcome" },
+    el("h1", {}, "Welcome"),
+    el("p", {}, "You will drive a few times in the simulator. After each drive this tablet asks you some short questions about it."),
+    el("p", {}, "Tap the answer that fits best: there are no right or wrong answers. If a question is unclear, ask the experimenter."),
+    practice, note,
+    el("button", { type: "button", class: "big-button", id: "welcome-ready", onclick: () => {
+      localStorage.setItem(WELCOMED_KEY, pairingTag());
+      shownKey = null;
+      render();
+    } }, "I am ready"))]);
 }
 
 function showPairing(message) {
@@ -105,6 +156,7 @@ function showPairing(message) {
 }
 
 let breakTicker = null;
+const waitKey = (view) => `wait|${view ? view.state : ""}|${view && view.state === "break" ? view.break_ends_at : ""}`;
 function showWaiting(view) {
   const onBreak = view && view.state === "break";
   const headline = onBreak ? "Time for a break" : "Please wait";
@@ -113,7 +165,7 @@ function showWaiting(view) {
     : "The experimenter will guide you. The next questions will appear here by themselves.";
   const countdown = onBreak && view.break_ends_at
     ? el("p", { class: "break-countdown", id: "break-countdown", "aria-live": "polite" }) : null;
-  show(`wait|${view ? view.state : ""}|${onBreak ? view.break_ends_at : ""}`,
+  show(waitKey(view),
     center(headline, text, countdown || el("p", { class: "wait-dots muted", "aria-hidden": "true" }, "\u00a0")));
   screen.dataset.screen = "wait";
   clearInterval(breakTicker);
@@ -413,7 +465,9 @@ function render() {
     if (shownKey !== key) showQuestionnaire(due);
   } else if (due.state === "done" || due.state === "stopped") {
     if (shownKey !== `end|${due.state}`) showDone(due);
-  } else if (shownKey !== `wait|${due.state}`) {
+  } else if (!welcomed()) {
+    if (shownKey !== "welcome") showWelcome();
+  } else if (shownKey !== waitKey(due)) {
     showWaiting(due);
   }
 }
@@ -424,6 +478,8 @@ async function keepScreenOn() {
 }
 
 async function start() {
+  const theme = new URLSearchParams(location.search).get("theme") || localStorage.getItem(THEME_KEY);
+  applyTheme(theme === "dark" ? "dark" : "light");
   keepScreenOn();
   document.addEventListener("visibilitychange", () => { if (document.visibilityState === "visible") keepScreenOn(); });
   const match = /[#&]code=([A-Za-z0-9-]+)/.exec(location.hash);
