@@ -6,7 +6,8 @@ participants (one per counterbalanced sequence) in a child process running
 `steerlab simulate` under `<data_dir>/demo/cohort`, and registers them in the study:
 each participant gets the sequence the protocol's assignment gives (the same rule the
 simulation used), their trials are completed with the simulated telemetry as the recorded
-run, and their sessions are done. The statistics pages then show Table 1 and the figures.
+run, and their sessions are done; the study is then archived (read-only). The statistics
+pages show Table 1 and the figures.
 Questionnaires are not simulated, so the demo's questionnaire tables stay empty until a
 live trial is answered on a tablet. A start that finds the study with its participants
 does nothing; one that finds it empty (an interrupted first start) simulates again.
@@ -41,7 +42,8 @@ DEMO_ACTOR = "demo"
 _PREPARING = "Simulating the in-silico cohort (about a minute on an idle machine)…"
 _READY = (
     "{n} simulated participants on the paper's protocol (steerlab simulate, seed {seed}); "
-    "questionnaires are not simulated."
+    "questionnaires are not simulated. Read-only (archived): create a study of your own to run "
+    "participants."
 )
 
 
@@ -144,6 +146,7 @@ def import_cohort(settings: Settings, db: Session, folder: Path) -> Study:
         session.state = "done"
         session.consent_at = session.ended_at = utcnow()
     study.description = _READY.format(n=trials["participant"].nunique(), seed=DEMO_SEED)
+    study.archived_at = utcnow()  # simulated data: read-only, never mixed with a real session
     audit(db, DEMO_ACTOR, "study.demo_imported", f"study:{study.id}", trials=len(trials))
     return study
 

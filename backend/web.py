@@ -157,6 +157,45 @@ def rig_page(request: Request, login: LoginDep) -> Response:
     return _page(request, "rig.html", login, page="rig")
 
 
+@router.get("/console/runs/{run_id}/trajectory.svg")
+def run_trajectory(run_id: int, request: Request, login: LoginDep, db: DbDep) -> Response:
+    """One recorded drive against time (lateral position with the lane, steering, torque,
+    TLC) as SVG, for the session page's drive list."""
+    from backend.analysis import figures
+    from backend.models import TrialRun
+    from controller.telemetry_io import read_telemetry
+
+    run = db.get(TrialRun, run_id)
+    if run is None or not run.telemetry_path:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no recorded telemetry for run {run_id}")
+    path = request.app.state.lab.recorder.final_path(run.telemetry_path)
+    try:
+        frame, meta = read_telemetry(path)
+    except ValueError as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from error
+    if frame.empty:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} recorded no rows")
+    trial = run.trial
+    title = (
+        f"{trial.session.participant.code} · drive {trial.index + 1} · {trial.condition} · "
+        f"{trial.lane_width:g} m · {trial.kind} · {run.end_state or run.status}"
+    )
+    figure = figures.trajectory_figure(
+        frame, vehicle_width=float(meta.get("vehicle_width", 1.8)), title=title
+    )
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="svg", bbox_inches="tight", metadata={"Date": None})
+    figures._pyplot().close(figure)
+    return Response(
+        buffer.getvalue(), media_type="image/svg+xml", headers={"Cache-Control": "no-store"}
+    )
+
+
+@router.get("/console/audit")
+def audit_page(request: Request, login: LoginDep) -> Response:
+    return _page(request, "audit.html", login, page="audit")
+
+
 @router.get("/console/studies/{study_id}/statistics")
 def statistics_page(study_id: int, request: Request, login: LoginDep) -> Response:
     return _page(request, "statistics.html", login, page="statistics", study_id=study_id)

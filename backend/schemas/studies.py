@@ -91,6 +91,11 @@ class StopCreate(Strict):
     detail: str = Field(default="", max_length=2000)
 
 
+class ProtocolCheckRequest(Strict):
+    protocol_yaml: str = Field(min_length=1, max_length=100_000)
+    """The protocol's YAML text, as it would be uploaded."""
+
+
 class NoteCreate(Strict):
     text: str = Field(min_length=1, max_length=4000)
     trial_index: int | None = Field(default=None, ge=0)

@@ -719,3 +719,23 @@ def test_an_archived_study_is_read_only(exp) -> None:
     assert exp.post(f"/api/sessions/{sid}/notes", json={"text": "late"}).status_code == 409
     reopened = exp.ok("POST", f"/api/studies/{study}/archive", {"archived": False})
     assert reopened["archived_at"] is None
+
+
+def test_a_custom_protocol_is_checked_with_its_problems_at_their_lines(exp) -> None:
+    text = (PROTOCOL_DIR / "oudshoorn2018.yaml").read_text()
+    good = exp.ok("POST", "/api/protocols/check", {"protocol_yaml": text})
+    assert good["valid"] and good["problems"] == []
+    design = good["design"]
+    assert design["sequences"] == 12 and design["trials_per_session"] == 9
+    assert [t["drive"] for t in design["first_sequence"]] == list(range(1, 10))
+    assert design == exp.ok("GET", "/api/protocols/oudshoorn2018/design")
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if "guidance: tlc" in row)
+    bad = exp.ok(
+        "POST",
+        "/api/protocols/check",
+        {"protocol_yaml": text.replace("guidance: tlc", "guidance: x")},
+    )
+    assert not bad["valid"] and bad["design"] is None
+    assert [(p["line"], p["field"]) for p in bad["problems"]] == [(line, "conditions.2.guidance")]
+    broken = exp.ok("POST", "/api/protocols/check", {"protocol_yaml": "name: a\nblock: [1,\n"})
+    assert broken["problems"][0]["line"] == 3 and "YAML" in broken["problems"][0]["message"]

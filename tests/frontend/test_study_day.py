@@ -221,3 +221,79 @@ def test_notes_and_a_demographics_correction_on_the_session_page(lab, browser):
         page.click("#demographics-edit button[type=submit]")
         expect(page.locator("#demographics-now")).to_contain_text("age 34")
         assert client.get(f"/api/sessions/{sid}").json()["demographics"]["age"] == 34
+
+
+def test_audit_log_page_filters_by_action_and_target(lab, browser):
+    from playwright.sync_api import expect
+
+    with console(lab, browser) as (page, client):
+        sid, _ = at_first_drive(client, "audit", guided=False)
+        client.post(f"/api/sessions/{sid}/notes", json={"text": "audited"}).raise_for_status()
+        page.goto(f"{lab.url}/console/audit")
+        expect(page.locator("#audit-table tbody tr").first).to_be_visible()
+        page.fill("#a-action", "note.")
+        page.fill("#a-target", f"session:{sid}")
+        page.click("#audit-filters button[type=submit]")
+        rows = page.locator("#audit-table tbody tr")
+        expect(rows).to_have_count(1)
+        expect(rows.first).to_have_attribute("data-action", "note.add")
+        expect(page.locator("#audit-count")).to_have_text("1 entry")
+        page.fill("#a-action", "")
+        page.click("#audit-filters button[type=submit]")
+        expect(page.locator('#audit-table tr[data-action="session.consent"]')).to_have_count(1)
+        page.fill("#a-since", "2999-01-01T00:00")
+        page.click("#audit-filters button[type=submit]")
+        expect(page.locator("#audit-table tbody")).to_contain_text("No entry matches")
+
+
+def test_new_study_form_shows_the_design_and_the_lines_of_a_bad_protocol(lab, browser):
+    from playwright.sync_api import expect
+
+    from protocols import PROTOCOL_DIR
+
+    text = (PROTOCOL_DIR / "oudshoorn2018.yaml").read_text()
+    with console(lab, browser) as (page, client):
+        page.goto(f"{lab.url}/console")
+        design = page.locator("#protocol-design")
+        expect(design).to_contain_text("12 counterbalanced sequences")
+        expect(page.locator("#design-table tbody tr")).to_have_count(9)
+        page.select_option("#study-protocol", "__custom__")
+        page.fill("#protocol-yaml", text.replace("guidance: tlc", "guidance: magic"))
+        page.click("#btn-check-protocol")
+        line = next(i for i, row in enumerate(text.splitlines(), 1) if "guidance: tlc" in row)
+        problem = page.locator(f'#protocol-problems li[data-line="{line}"]')
+        expect(problem).to_contain_text("conditions.2.guidance")
+        page.fill("#study-name", "custom protocol study")
+        page.click("#btn-create-study")
+        expect(page.locator("#study-error")).to_contain_text("fix them first")
+        page.fill("#protocol-yaml", text.replace("name: oudshoorn2018", "name: my_variant", 1))
+        page.click("#btn-check-protocol")
+        expect(design).to_contain_text("drives per participant")
+        page.click("#btn-create-study")
+        page.wait_for_url("**/console/studies/*")
+        studies = client.get("/api/studies").json()
+        assert [s["protocol_name"] for s in studies if s["name"] == "custom protocol study"] == [
+            "my_variant"
+        ]
+
+
+def test_drive_list_links_the_trajectory_plot(lab, browser):
+    from playwright.sync_api import expect
+
+    with console(lab, browser) as (page, client):
+        sid, trial = at_first_drive(client, "plots", guided=False)
+        wait_for(lambda: rig_idle(client), 60, "the rig")
+        started = client.post(f"/api/trials/{trial['id']}/start", json={"duration": 0.5})
+        assert started.status_code == 202, started.text
+
+        def recorded():
+            runs = client.get(f"/api/sessions/{sid}").json()["trials"][0]["runs"]
+            return runs and runs[-1]["rows"] and runs[-1]
+
+        run = wait_for(recorded, 30, "the drive's telemetry")
+        page.goto(f"{lab.url}/console/sessions/{sid}")
+        link = page.locator(f'a[data-plot="{run["id"]}"]')
+        expect(link).to_be_visible()
+        svg = client.get(link.get_attribute("href"))
+        assert svg.status_code == 200 and svg.headers["content-type"] == "image/svg+xml"
+        assert "<svg" in svg.text and "Lateral pos." in svg.text

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+from typing import Any
+
 from fastapi import APIRouter
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -13,6 +16,7 @@ from backend.errors import ConflictError, NotFoundError
 from backend.models import Study
 from backend.schemas.studies import (
     ArchiveSet,
+    ProtocolCheckRequest,
     ProtocolPublic,
     SequencePublic,
     StudyCreate,
@@ -62,6 +66,29 @@ def list_protocols(who: ExperimenterDep) -> list[ProtocolPublic]:
             )
         )
     return out
+
+
+@router.post("/protocols/check")
+def check_protocol(body: ProtocolCheckRequest, who: ExperimenterDep) -> dict[str, Any]:
+    """Validate a protocol's YAML: its design when valid, else each problem at its line."""
+    from protocols.check import check_protocol_text, protocol_design
+
+    check = check_protocol_text(body.protocol_yaml)
+    return {
+        "valid": check.valid,
+        "problems": [asdict(p) for p in check.problems],
+        "design": protocol_design(check.protocol) if check.valid else None,
+    }
+
+
+@router.get("/protocols/{name}/design")
+def shipped_protocol_design(name: str, who: ExperimenterDep) -> dict[str, Any]:
+    """What a study on the shipped protocol ``name`` does (shown before it is created)."""
+    from protocols.check import protocol_design
+
+    if name not in available_protocols():
+        raise NotFoundError(f"no shipped protocol {name!r}")
+    return protocol_design(load_protocol(name))
 
 
 @router.get("/studies")
