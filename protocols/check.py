@@ -93,7 +93,7 @@ def protocol_design(protocol: Protocol) -> dict[str, Any]:
         "title": protocol.title,
         "reference": protocol.reference,
         "conditions": [
-            {"name": c.name, "guidance": c.guidance, "label": c.label} for c in protocol.conditions
+            {"name": c.name, "law": c.law, "label": c.label} for c in protocol.conditions
         ],
         "lane_widths": dict(protocol.lane_widths),
         "sequences": len(protocol.sequences),

@@ -729,13 +729,13 @@ def test_a_custom_protocol_is_checked_with_its_problems_at_their_lines(exp) -> N
     assert design["sequences"] == 12 and design["trials_per_session"] == 9
     assert [t["drive"] for t in design["first_sequence"]] == list(range(1, 10))
     assert design == exp.ok("GET", "/api/protocols/oudshoorn2018/design")
-    line = next(i for i, row in enumerate(text.splitlines(), 1) if "guidance: tlc" in row)
+    line = next(i for i, row in enumerate(text.splitlines(), 1) if "law: tlc" in row)
     bad = exp.ok(
         "POST",
         "/api/protocols/check",
-        {"protocol_yaml": text.replace("guidance: tlc", "guidance: x")},
+        {"protocol_yaml": text.replace("law: tlc", "law: x")},
     )
     assert not bad["valid"] and bad["design"] is None
-    assert [(p["line"], p["field"]) for p in bad["problems"]] == [(line, "conditions.2.guidance")]
+    assert [(p["line"], p["field"]) for p in bad["problems"]] == [(line, "conditions.2.law")]
     broken = exp.ok("POST", "/api/protocols/check", {"protocol_yaml": "name: a\nblock: [1,\n"})
     assert broken["problems"][0]["line"] == 3 and "YAML" in broken["problems"][0]["message"]

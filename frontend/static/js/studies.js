@@ -32,7 +32,7 @@ function designView(d) {
     el("td", { class: "num" }, `${t.lane_width} m`), el("td", {}, t.questionnaires.join(", "))));
   return [
     el("h3", {}, d.title || d.name),
-    el("p", {}, `${d.conditions.map((c) => `${c.name} (${c.guidance})`).join(", ")} · roads ${Object.entries(d.lane_widths).map(([k, v]) => `${k} ${v} m`).join(", ")} · ` +
+    el("p", {}, `${d.conditions.map((c) => `${c.name} (${c.law})`).join(", ")} · roads ${Object.entries(d.lane_widths).map(([k, v]) => `${k} ${v} m`).join(", ")} · ` +
       `${d.sequences} counterbalanced sequences · ${d.trials_per_session} drives per participant` +
       (d.target_participants ? ` · ${d.target_participants} participants planned` : "")),
     el("p", {}, `Breaks: ${d.breaks.after_each_block && d.breaks.duration_s > 0 ? `${d.breaks.duration_s / 60} min after each block` : "none"} · ` +
