@@ -38,10 +38,9 @@ def trial_rows(study: Study) -> list[dict[str, Any]]:
                     "kind": trial.kind,
                     "file": run.telemetry_path,
                     "law": (run.drive or {}).get("law", laws[trial.condition]),
-                    # numbered from 1, as the console shows them ("Drive 1 of 9")
-                    "sequence": participant.sequence_index + 1,
-                    "block": trial.block + 1,
-                    "trial": trial.index + 1,
+                    "sequence": participant.sequence_index,
+                    "block": trial.block,
+                    "trial": trial.index,
                     "ended_early": run.status != "finished",
                     "rows": run.rows,
                     "session_state": ps.state,
@@ -70,7 +69,7 @@ def answer_rows(db, study: Study) -> list[dict[str, Any]]:
                         "condition": trial.condition,
                         "lane_width": trial.lane_width,
                         "kind": trial.kind,
-                        "trial": trial.index + 1,
+                        "trial": trial.index,
                         "questionnaire": response.questionnaire,
                         "item": item,
                         "value": value,
@@ -85,7 +84,7 @@ def participant_rows(study: Study) -> list[dict[str, Any]]:
     return [
         {
             "participant": p.code,
-            "sequence": p.sequence_index + 1,
+            "sequence": p.sequence_index,
             "age": p.age,
             "gender": p.gender,
             "licence_years": p.licence_years,

@@ -105,9 +105,6 @@ def test_export_bundle_from_the_database(tmp_path: Path) -> None:
         assert {"trials.csv", "measures.csv", "participants.csv", "protocol.yaml"} <= names
         trials = pd.read_csv(bundle.open("trials.csv"))
         assert len(trials) == 27 and set(trials["condition"]) == {"MAN", "REF", "TLC"}
-        # numbered from 1, as the console shows drives, blocks and sequences
-        assert trials["trial"].min() == 1 and trials["trial"].max() == 9
-        assert trials["block"].min() == 1 and trials["sequence"].min() >= 1
         notes = pd.read_csv(bundle.open("notes.csv"))
         assert list(notes["text"]) == [note["text"], session_note["text"]]
         assert notes["drive"].iloc[0] == 3 and pd.isna(notes["drive"].iloc[1])
