@@ -2,9 +2,9 @@
 
 The trials table (every trial with a kept run: the finished one, or the accepted partial
 one, with the law its run was sent), the raw questionnaire answers in long format, the
-participants, the experimenter's notes, and the ``backend.analysis.export.StudyData`` of the export bundle. The
-export routes, the statistics pages and the CLI all read a study through these functions;
-none builds its own tables.
+participants, the experimenter's notes, and the ``backend.analysis.export.StudyData`` of
+the export bundle. The export routes, the statistics pages and the CLI all read a study
+through these functions; none builds its own tables.
 """
 
 from __future__ import annotations
