@@ -113,6 +113,8 @@ class SimOptions:
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     """Torque saturation and rate limit applied to every guidance torque (the controller's
     limits: the sim enforces them again, in trial time)."""
+    lsl: bool = False
+    """Publish the vehicle state and trial markers as LSL streams (`controller.lsl`)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -570,6 +572,11 @@ def main(
         install_stop_signals(stop)
     clock = time.perf_counter
     core = SimCore(options, clock())
+    lsl = None
+    if options.lsl:
+        from controller.lsl import LslPublisher
+
+        lsl = LslPublisher(rig, rate=options.telemetry_rate)
     _warm_up(core)
     commands: queue.SimpleQueue[TrialCommand] = queue.SimpleQueue()
     schedule = _Schedule(options, clock)
@@ -602,6 +609,8 @@ def main(
                 if type(message) is VehicleState:
                     round_trips.sent(message.seq, clock())
                 publishers[type(message)].put(payload)
+            if lsl is not None:
+                lsl.on_messages(messages)
 
         def on_torque(sample: zenoh.Sample) -> None:
             received = clock()
@@ -635,6 +644,8 @@ def main(
                     except queue.Empty:
                         break
                     was_running = core.running
+                    if lsl is not None:
+                        lsl.on_command(command)
                     publish(core.handle_command(command, clock()))
                     if core.running and not was_running:
                         round_trips.restart()

@@ -19,8 +19,15 @@ METHOD_CHOICES = ("paper_rank_anova", "rm_anova_ranks", "friedman", "lmm")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--measures", required=True, type=Path, help="measures table (CSV)")
-    parser.add_argument("--out", required=True, type=Path, help="output folder")
+    parser.add_argument("--measures", type=Path, help="measures table (CSV)")
+    parser.add_argument("--out", type=Path, help="output folder")
+    parser.add_argument(
+        "--xdf",
+        type=Path,
+        help="an XDF recording (LabRecorder) to cut per trial by steerlab's LSL markers; "
+        "with --trials, writes <telemetry>_lsl/<stream>.parquet beside each telemetry file",
+    )
+    parser.add_argument("--trials", type=Path, help="with --xdf: the study's trials.csv")
     parser.add_argument(
         "--paper-values",
         action="store_true",
@@ -63,9 +70,35 @@ def main(measures_csv: Path, out_dir: Path, **options) -> dict:
     return analyze_folder(measures_csv, out_dir, **options)
 
 
+def run_xdf(args: argparse.Namespace) -> int:
+    """`--xdf`: the recording's other streams per trial, beside the telemetry."""
+    import pandas as pd
+
+    from backend.analysis.xdf import align_xdf
+
+    if args.trials is None:
+        print("steerlab analyze: --xdf needs --trials (the study's trials.csv)")
+        return 2
+    try:
+        trials = pd.read_csv(args.trials)
+        written = align_xdf(args.xdf, trials, args.trials.parent)
+    except (ValueError, OSError) as error:
+        print(f"steerlab analyze: {error}")
+        return 2
+    for row in written.itertuples(index=False):
+        print(f"{row.trial}: {row.stream}, {row.samples} samples -> {row.path}")
+    print(f"{written['trial'].nunique()} trials, {len(written)} files")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from backend.analysis.tables import to_markdown
 
+    if args.xdf is not None:
+        return run_xdf(args)
+    if args.measures is None or args.out is None:
+        print("steerlab analyze: give --measures and --out (or --xdf with --trials)")
+        return 2
     try:
         result = main(
             args.measures,

@@ -88,6 +88,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_realtime_argument(parser)
     add_torque_limit_arguments(parser)
     parser.add_argument(
+        "--lsl",
+        action="store_true",
+        help="publish the vehicle state and trial markers as LSL streams (STEERLAB_LSL=1)",
+    )
+    parser.add_argument(
         "--rate", type=float, default=1000.0, help="simulation step rate [Hz] (default 1000)"
     )
     parser.add_argument(
@@ -133,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
         driver=args.driver,
         limits=torque_limits(args),
         roads_dir=settings.roads_dir,
+        lsl=args.lsl or settings.lsl,
     )
     set_realtime_priority(args.realtime_priority, logging.getLogger("steerlab.sim"))
     config = make_config(settings.zenoh, node="sim")

@@ -115,6 +115,8 @@ class Settings(BaseSettings):
     port: int = 8000
     rig: str = "rig1"
     """Rig name: zenoh keys live under `steerlab/{rig}/`."""
+    lsl: bool = False
+    """The sim node publishes Lab Streaming Layer streams (vehicle state, trial markers)."""
     roads_dir: Path | None = None
     """Where the sim node looks up roads by name (`<name>.yaml`); None = the shipped
     `data/roads/`. Protocols and trial commands only ever name a road, never a path."""
