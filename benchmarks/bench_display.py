@@ -360,8 +360,23 @@ def main() -> int:
 
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             context = browser.new_context(viewport=VIEWPORT)
+            port, display_port = free_port(), free_port()
+            extra = ["--display-port", str(display_port), "--display-rate", str(args.rate)]
             endpoints = (f"tcp/127.0.0.1:{free_port()}", sim_ep)
+            viewer = start_viewer_process(steerlab(), ROOT, env, common, endpoints, port, extra)
+            base = f"http://127.0.0.1:{display_port}/display?token={tokens.view}"
+            screens = ("left", "centre", "right")
+            try:
+                new_trial("one")
+                (one,), relay = run_display(context, [f"{base}&screen=centre"], args.seconds)
+                new_trial("three")
+                three, _ = run_display(
+                    context, [f"{base}&screen={s}" for s in screens], args.seconds
+                )
+            finally:
+                stop(viewer)
             base_env = env
+            endpoints = (f"tcp/127.0.0.1:{free_port()}", sim_ep)
             if args.baseline is not None:
                 # The other checkout's code, run by this environment's Python.
                 base_dir = args.baseline.resolve()
@@ -377,21 +392,6 @@ def main() -> int:
             try:
                 new_trial("before")
                 cameras, frames = run_viser(context, f"http://127.0.0.1:{port}/", args.seconds)
-            finally:
-                stop(viewer)
-            port, display_port = free_port(), free_port()
-            extra = ["--display-port", str(display_port), "--display-rate", str(args.rate)]
-            endpoints = (f"tcp/127.0.0.1:{free_port()}", sim_ep)
-            viewer = start_viewer_process(steerlab(), ROOT, env, common, endpoints, port, extra)
-            base = f"http://127.0.0.1:{display_port}/display?token={tokens.view}"
-            screens = ("left", "centre", "right")
-            try:
-                new_trial("one")
-                (one,), relay = run_display(context, [f"{base}&screen=centre"], args.seconds)
-                new_trial("three")
-                three, _ = run_display(
-                    context, [f"{base}&screen={s}" for s in screens], args.seconds
-                )
                 windows["end"] = time.time()
             finally:
                 stop(viewer)
@@ -406,7 +406,7 @@ def main() -> int:
     def during(first: str, last: str) -> np.ndarray:  # seq restarts with every drive
         return states[(states[:, 1] >= windows[first]) & (states[:, 1] < windows[last])]
 
-    before = viser_figures(cameras, frames, during("before", "one"), road, args.seconds, relay)
+    before = viser_figures(cameras, frames, during("before", "end"), road, args.seconds, relay)
     rate = len(during("one", "three")) / (windows["three"] - windows["one"])
     print(f"states logged: {rate:.0f}/s")
     print(
@@ -418,7 +418,7 @@ def main() -> int:
     figures = display_figures(one, during("one", "three"), args.seconds)
     print(f"after:  participant screen, {args.rate:g} Hz: {figures}")
     for name, result in zip(screens, three, strict=True):
-        figures = display_figures(result, during("three", "end"), args.seconds)
+        figures = display_figures(result, during("three", "before"), args.seconds)
         print(f"after:  three screens at once, {name}: {figures}")
     return 0
 
