@@ -261,18 +261,9 @@ def _segment(geometry, length: float) -> SegmentSpec:
         if user.get("code") == SECTION_CODE and user.get("value") in SECTIONS:
             section = user.get("value")
     if shape.tag == "line":
-        return SegmentSpec(type="straight", length=length, section=section)
+        return _segment_of_constant(0.0, length, section)
     if shape.tag == "arc":
-        curvature = _float(shape, "curvature")
-        if curvature == 0.0:
-            return SegmentSpec(type="straight", length=length, section=section)
-        return SegmentSpec(
-            type="arc",
-            length=length,
-            radius=1.0 / abs(curvature),
-            direction="left" if curvature > 0.0 else "right",
-            section=section,
-        )
+        return _segment_of_constant(_float(shape, "curvature"), length, section)
     if shape.tag == "spiral":
         start, end = _float(shape, "curvStart"), _float(shape, "curvEnd")
         if start == end:
