@@ -2,13 +2,16 @@
 
 Subscribes to `vehicle/state` and `trial/command`; for each state it computes the torque of
 the trial's law with its parameters (the start command's `controller.drive.DriveSpec`) with
-`controller.guidance.guidance_torque` (man → 0), on the drive's lane width: a state whose
-lane width differs from the drive's is refused (zero torque, flag `WIDTH_MISMATCH`, logged
-and counted), never averaged or silently preferred. It passes the torque through
-the safety layer (`controller.safety`), drives the motor backend, and publishes a
-`GuidanceCommand` on `guidance/torque` echoing the state's `seq` and `t` and the law that
-answered, all inside the zenoh callback, which runs in zenoh's own network thread (no
-thread hand-off on the hot path). A main loop ticks every `tick_period` while it has work:
+`controller.guidance.guidance_torque` (man → 0) on the state's course (the front-axle
+centre's direction of travel; a sender that only knows the body heading sends that as the
+course, and the health's `course_source` says "heading"), on the drive's lane width: a
+state whose lane width differs from the drive's is refused (zero torque, flag
+`WIDTH_MISMATCH`, logged and counted), never averaged or silently preferred. It passes the
+torque through the safety layer (`controller.safety`), drives the motor backend, and
+publishes a `GuidanceCommand` on `guidance/torque` echoing the state's `seq` and `t` and
+the law that answered, all inside the zenoh callback, which runs in zenoh's own network
+thread (no thread hand-off on the hot path). A main loop ticks every `tick_period` while it
+has work:
 the watchdog (which publishes its ramp to zero), the motor's `poll` (a hardware wheel's
 angle goes out on `wheel/state`), and once a second `health/controller`. While states
 flow to a motor that needs no polling, it sleeps until the watchdog could trip instead,
@@ -56,6 +59,7 @@ from controller.messages import (
 )
 from controller.motors.base import MotorBackend
 from controller.safety import SafetyFilter, SafetyLimits
+from controller.vehicle import front_axle_motion
 from controller.vocabulary import check_law
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
@@ -101,6 +105,15 @@ class ControllerOptions:
                 raise ValueError(f"{name} must be a finite positive number, got {value!r}")
 
 
+def _course_source(from_heading: bool | None) -> str:
+    """What the last usable state's course was: "course" (the front axle's direction of
+    travel), "heading" (a sender that only knows the body heading sent it as the course:
+    the guidance then ignores the sideslip) or "none" yet."""
+    if from_heading is None:
+        return "none"
+    return "heading" if from_heading else "course"
+
+
 class ControllerCore:
     """Everything the node does, minus zenoh and clocks: call it with payloads and `now`.
 
@@ -127,6 +140,8 @@ class ControllerCore:
         self.rate_limited = 0
         self.law_errors = 0
         self.width_mismatches = 0
+        self.heading_only_states = 0
+        self.course_from_heading: bool | None = None
         self.wheel_seq = 0
         self._log_malformed = RateLimitedLog(log)
         self._log_mismatch = RateLimitedLog(log)
@@ -144,6 +159,7 @@ class ControllerCore:
         values = (
             state.lateral_offset,
             state.heading_error,
+            state.course_error,
             state.speed,
             state.yaw_rate,
             state.road_curvature,
@@ -164,22 +180,30 @@ class ControllerCore:
                 )
                 return 0.0, GuidanceFlags.WIDTH_MISMATCH
             lane_width = drive.lane_width
+        self.course_from_heading = state.course_from_heading
+        if state.course_from_heading:
+            self.heading_only_states += 1
         if self.law == "man":
             return 0.0, 0
         use_drive = drive is not None and drive.law == self.law
         try:
+            # The laws take the front-axle centre's course, speed and path curvature.
+            axle_speed, curvature, sideslip = front_axle_motion(
+                state.speed, state.heading_error, state.course_error, state.yaw_rate
+            )
             torque = float(
                 guidance_torque(
                     self.law,
                     state.lateral_offset,
-                    state.heading_error,
-                    state.speed,
-                    state.path_curvature,
+                    state.course_error,
+                    axle_speed,
+                    curvature,
                     state.road_curvature,
                     lane_width,
                     self.options.vehicle_width,
                     drive.reference_params if use_drive else REFERENCE_PARAMS,
                     drive.tlc_params if use_drive else TLC_PARAMS,
+                    sideslip=sideslip,
                 )
             )
         except (ValueError, ArithmeticError) as error:
@@ -315,6 +339,8 @@ class ControllerCore:
             "invalid_inputs": self.safety.invalid_inputs,
             "law_errors": self.law_errors,
             "width_mismatches": self.width_mismatches,
+            "course_source": _course_source(self.course_from_heading),
+            "heading_only_states": self.heading_only_states,
             "estop": self.safety.estopped,
             "torque": self._output_torque,
             "realtime_priority": realtime_priority(),

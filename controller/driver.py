@@ -6,7 +6,10 @@ Abbink, Mulder & Boer 2012), so it outputs a torque, not an angle:
 1. Perception (two-point model, Salvucci & Gray 2004; Land & Horwood 1995). The driver
    looks at a far point on the road ``far_time`` s ahead and a near point ``near_distance``
    m ahead, both at its aimed lateral position, and measures their visual angles θ_far,
-   θ_near from its heading (exact geometry of the road, viewpoint at the front axle).
+   θ_near from the direction in which it travels: the course of the front-axle centre,
+   its viewpoint (exact geometry of the road). Pure pursuit steers the path, so the
+   angles are taken from the path's tangent, not from the body heading, which differs
+   from it by the sideslip (ours, docs/science.md).
 2. Satisficing (Summala 2007; Boer 1999). Inside a tolerance band of ±``tolerance`` m
    around its preferred lateral position the driver is content to keep its lateral
    position and only aligns with the road; outside, it aims back at the band's edge:
@@ -54,10 +57,9 @@ from numba import njit
 
 import controller.road as road_module
 import controller.vehicle as vehicle_module
-from controller.guidance import PAPER_SPEED
 from controller.kernels import drop_stale_numba_cache
 from controller.road import centre_pose
-from controller.vehicle import SteeringWheelParams
+from controller.vehicle import PAPER_SPEED, SteeringWheelParams
 
 # The kernels below call compiled code of controller/road.py and controller/vehicle.py.
 drop_stale_numba_cache(__file__, (road_module.__file__, vehicle_module.__file__))
@@ -269,34 +271,37 @@ def aimed_lateral_offset(lateral_offset, preferred_offset, tolerance):
 
 
 @njit(cache=True)
-def _pursuit_curvature(s_point, aim, vx, vy, yaw, starts, curvatures, x0, y0, h0):
-    """2·sin θ / ℓ for the road point at (s_point, aim) seen from (vx, vy) heading ``yaw``."""
+def _pursuit_curvature(s_point, aim, vx, vy, course, starts, curvatures, x0, y0, h0):
+    """2·sin θ / ℓ for the road point at (s_point, aim) seen from (vx, vy) travelling
+    in the world direction ``course``."""
     px, py, _ = centre_pose(s_point, aim, starts, curvatures, x0, y0, h0)
     dx = px - vx
     dy = py - vy
     distance = math.hypot(dx, dy)
     if distance == 0.0:
         return 0.0
-    angle = math.atan2(dy, dx) - yaw
+    angle = math.atan2(dy, dx) - course
     return 2.0 * math.sin(angle) / distance
 
 
 @njit(cache=True)
-def intended_wheel_angle(s, lateral_offset, heading_error, speed, driver, road, vehicle):
+def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, vehicle):
     """θ_intent [rad]: the wheel angle the driver aims for now (steps 1-3 of the module).
 
-    ``driver`` is a :meth:`DriverParams.as_array` row, ``road`` the road's kernel arrays,
-    ``vehicle`` :meth:`controller.vehicle.VehicleParams.as_tuple`.
+    ``course_error`` [rad] is the front-axle centre's direction of travel − the road
+    tangent (``controller.vehicle.front_axle_velocity``). ``driver`` is a
+    :meth:`DriverParams.as_array` row, ``road`` the road's kernel arrays, ``vehicle``
+    :meth:`controller.vehicle.VehicleParams.as_tuple`.
     """
     starts, curvatures, x0, y0, h0 = road
     vx, vy, road_heading = centre_pose(s, lateral_offset, starts, curvatures, x0, y0, h0)
-    yaw = road_heading + heading_error
+    course = road_heading + course_error
     aim = aimed_lateral_offset(lateral_offset, driver[_PREFERRED], driver[_TOLERANCE])
     far = max(speed * driver[_FAR_TIME], driver[_MIN_FAR])
     near = driver[_NEAR_DISTANCE]
     w = driver[_NEAR_WEIGHT]
-    curvature = (1.0 - w) * _pursuit_curvature(s + far, aim, vx, vy, yaw, *road) + (
-        w * _pursuit_curvature(s + near, aim, vx, vy, yaw, *road)
+    curvature = (1.0 - w) * _pursuit_curvature(s + far, aim, vx, vy, course, *road) + (
+        w * _pursuit_curvature(s + near, aim, vx, vy, course, *road)
     )
     mass, _inertia, a, b, cf, cr, ratio, _v_kin, _v_dyn, _tau_kin = vehicle
     wheelbase = a + b

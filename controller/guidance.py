@@ -10,6 +10,12 @@ The paper defines torque positive clockwise; ours is positive counter-clockwise 
 so every function here returns −(paper's torque): a vehicle left of the lane centre gets
 a negative (rightward) torque. The real-time controller, the in-silico study and the
 offline analysis all call ``guidance_torque``.
+
+Every law takes the state of the front-axle centre with the arguments of
+``controller.tlc.time_to_lane_crossing``: the second one is the **course error** (the
+direction in which the front-axle centre travels − the road tangent), the speed is that
+point's speed and the path curvature its yaw rate / speed. The REF prediction and the TLC
+law's two uncertainty paths start along that course (docs/science.md).
 """
 
 from __future__ import annotations
@@ -23,18 +29,16 @@ from numba import njit, vectorize
 from controller import tlc as tlc_module
 from controller.kernels import drop_stale_numba_cache, scalar_or_array
 from controller.tlc import SIDES, lateral_offset_of_point, time_to_lane_crossing, tlc_jit
+from controller.vehicle import PAPER_SPEED, VehicleParams
 
 # The kernels below call the compiled TLC code of controller/tlc.py.
 drop_stale_numba_cache(__file__, (tlc_module.__file__,))
 
-DEFAULT_VEHICLE_WIDTH = 1.8
-"""Front track used for TLC [m] (ours: science.md's 1.8 m-wide car)."""
+DEFAULT_VEHICLE_WIDTH = VehicleParams().front_track
+"""Front track used for TLC [m]: the vehicle model's (``VehicleParams.front_track``)."""
 
 CONDITIONS = ("MAN", "REF", "TLC")
 """Guidance conditions: manual (no torque), reference-based, TLC-based."""
-
-PAPER_SPEED = 130.0 / 3.6
-"""The paper's fixed driving speed [m/s]."""
 
 
 @dataclass(frozen=True)
@@ -78,12 +82,13 @@ TLC_PARAMS = TlcGuidanceParams()
 
 @vectorize(["float64(float64, float64, float64, float64, float64, float64, boolean)"], cache=True)
 def _predicted_deviation(
-    lateral_offset, heading_error, speed, path_curvature, road_curvature, horizon, heading
+    lateral_offset, course_error, speed, path_curvature, road_curvature, horizon, heading
 ):
-    """Lateral [m] or heading [rad] deviation from the lane centre after ``horizon`` s.
+    """Lateral [m] or course [rad] deviation from the lane centre after ``horizon`` s.
 
-    The front-axle centre moves along its circle (constant speed and yaw rate); the
-    deviations are taken against the constant-curvature lane centre, exactly.
+    The front-axle centre moves along its circle (constant speed and yaw rate), starting
+    along its course; the deviations of its position and its direction of travel are
+    taken against the constant-curvature lane centre, exactly.
     """
     distance = speed * horizon
     turn = path_curvature * distance
@@ -93,21 +98,21 @@ def _predicted_deviation(
     else:
         along = distance * math.sin(turn) / turn
         across = distance * 2.0 * math.sin(0.5 * turn) ** 2 / turn
-    cos_h = math.cos(heading_error)
-    sin_h = math.sin(heading_error)
+    cos_h = math.cos(course_error)
+    sin_h = math.sin(course_error)
     x = along * cos_h - across * sin_h
     y = lateral_offset + along * sin_h + across * cos_h
     kr = road_curvature
     if not heading:
         return lateral_offset_of_point(x, y, kr)
     road_tangent = math.atan2(kr * x, 1.0 - kr * y)
-    deviation = heading_error + turn - road_tangent
+    deviation = course_error + turn - road_tangent
     return math.atan2(math.sin(deviation), math.cos(deviation))
 
 
 def reference_torque(
     lateral_offset,
-    heading_error,
+    course_error,
     speed,
     path_curvature,
     road_curvature,
@@ -117,14 +122,17 @@ def reference_torque(
 ):
     """Reference-based guidance torque [N·m], + counter-clockwise (paper Eq. 20, negated).
 
-    T = −(e_lat·P + e_head·D)·K_pbg with e_lat [m] and e_head [deg] the deviations from the
-    lane centre predicted at ``params.look_ahead_time`` (ours: e_head in degrees, as D is
-    given per degree). Arguments as in ``controller.tlc.time_to_lane_crossing``.
+    T = −(e_lat·P + e_head·D)·K_pbg with e_lat [m] and e_head [deg] the deviations of the
+    front-axle centre's position and course from the lane centre predicted at
+    ``params.look_ahead_time`` (ours: e_head in degrees, as D is given per degree; the
+    course, not the body heading, so that a car on the centre of a steady curve gets no
+    torque). Arguments as in ``controller.tlc.time_to_lane_crossing`` (the second is the
+    course error).
     With ``details=True`` returns ``(torque, {"predicted_lateral_deviation",
     "predicted_heading_deviation"})`` (m, rad).
     """
     horizon = params.look_ahead_time
-    args = (lateral_offset, heading_error, speed, path_curvature, road_curvature, horizon)
+    args = (lateral_offset, course_error, speed, path_curvature, road_curvature, horizon)
     lateral = _predicted_deviation(*args, False)
     heading = _predicted_deviation(*args, True)
     paper_torque = (lateral * params.lateral_gain + np.degrees(heading) * params.heading_gain) * (
@@ -168,31 +176,29 @@ def _torque_from_criticality(criticality_left, criticality_right, gain):
 @vectorize(
     [
         "float64(float64, float64, float64, float64, float64, float64, float64, "
-        "float64, float64, float64, float64, float64)"
+        "float64, float64, float64, float64, float64, float64)"
     ],
     cache=True,
 )
 def _tlc_torque_ufunc(
     lateral_offset,
-    heading_error,
+    course_error,
     speed,
     path_curvature,
     road_curvature,
     lane_width,
     vehicle_width,
+    sideslip,
     phi,
     theta,
     gamma,
     spread,
     gain,
 ):
-    state = (lateral_offset, heading_error, speed)
-    tlc_left = tlc_jit(
-        *state, path_curvature + spread, road_curvature, lane_width, vehicle_width, _LEFT
-    )
-    tlc_right = tlc_jit(
-        *state, path_curvature - spread, road_curvature, lane_width, vehicle_width, _RIGHT
-    )
+    state = (lateral_offset, course_error, speed)
+    road = (road_curvature, lane_width, vehicle_width, sideslip)
+    tlc_left = tlc_jit(*state, path_curvature + spread, *road, _LEFT)
+    tlc_right = tlc_jit(*state, path_curvature - spread, *road, _RIGHT)
     return _torque_from_criticality(
         _criticality_kernel(tlc_left, phi, theta, gamma),
         _criticality_kernel(tlc_right, phi, theta, gamma),
@@ -202,7 +208,7 @@ def _tlc_torque_ufunc(
 
 def tlc_torque(
     lateral_offset,
-    heading_error,
+    course_error,
     speed,
     path_curvature,
     road_curvature,
@@ -210,27 +216,33 @@ def tlc_torque(
     vehicle_width=DEFAULT_VEHICLE_WIDTH,
     params: TlcGuidanceParams = TLC_PARAMS,
     *,
+    sideslip=0.0,
     details: bool = False,
 ):
     """TLC-based guidance torque [N·m], + counter-clockwise (paper Eqs. 21-24, negated).
 
-    TLC_left is the time for the path of curvature κ + λ to reach the left boundary,
-    TLC_right for κ − λ to reach the right one; T = −K_cbg·(Δe(TLC_left) − Δe(TLC_right))
-    (Eq. 24), so a critical left margin gives a rightward (negative) torque and
-    |T| ≤ K_cbg·(θ − φ). With ``details=True`` returns ``(torque, {"tlc_left",
-    "tlc_right", "criticality_left", "criticality_right"})``.
+    TLC_left is the time for the front-axle path of curvature κ + λ, starting along the
+    course, to bring a wheel to the left boundary, TLC_right for κ − λ to the right one
+    (arguments and ``sideslip`` as in ``controller.tlc.time_to_lane_crossing``);
+    T = −K_cbg·(Δe(TLC_left) − Δe(TLC_right)) (Eq. 24), so a critical left margin gives a
+    rightward (negative) torque and |T| ≤ K_cbg·(θ − φ). With ``details=True`` returns
+    ``(torque, {"tlc_left", "tlc_right", "criticality_left", "criticality_right"})``.
     """
-    state = (lateral_offset, heading_error, speed)
+    state = (lateral_offset, course_error, speed)
     road = (road_curvature, lane_width, vehicle_width)
     gains = (params.phi, params.theta, params.gamma, params.curvature_uncertainty, params.gain)
     if not details:
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            torque = _tlc_torque_ufunc(*state, path_curvature, *road, *gains)
+            torque = _tlc_torque_ufunc(*state, path_curvature, *road, sideslip, *gains)
         return scalar_or_array(torque)
     spread = params.curvature_uncertainty
     path_curvature = np.asarray(path_curvature, dtype=float)
-    tlc_left = time_to_lane_crossing(*state, path_curvature + spread, *road, side="left")
-    tlc_right = time_to_lane_crossing(*state, path_curvature - spread, *road, side="right")
+    tlc_left = time_to_lane_crossing(
+        *state, path_curvature + spread, *road, sideslip=sideslip, side="left"
+    )
+    tlc_right = time_to_lane_crossing(
+        *state, path_curvature - spread, *road, sideslip=sideslip, side="right"
+    )
     criticality_left = criticality(tlc_left, params)
     criticality_right = criticality(tlc_right, params)
     torque = _torque_from_criticality(
@@ -247,7 +259,7 @@ def tlc_torque(
 def guidance_torque(
     condition: str,
     lateral_offset,
-    heading_error,
+    course_error,
     speed,
     path_curvature,
     road_curvature,
@@ -255,13 +267,19 @@ def guidance_torque(
     vehicle_width=DEFAULT_VEHICLE_WIDTH,
     reference_params: ReferenceGuidanceParams = REFERENCE_PARAMS,
     tlc_params: TlcGuidanceParams = TLC_PARAMS,
+    *,
+    sideslip=0.0,
 ):
-    """Guidance torque [N·m] of a condition: "MAN" (none), "REF" or "TLC" (any case)."""
+    """Guidance torque [N·m] of a condition: "MAN" (none), "REF" or "TLC" (any case).
+
+    Arguments as in ``controller.tlc.time_to_lane_crossing``: the state of the front-axle
+    centre, the second one its course error (not the body heading error).
+    """
     code = str(condition).upper()
     if code == "REF":
         return reference_torque(
             lateral_offset,
-            heading_error,
+            course_error,
             speed,
             path_curvature,
             road_curvature,
@@ -270,13 +288,14 @@ def guidance_torque(
     if code == "TLC":
         return tlc_torque(
             lateral_offset,
-            heading_error,
+            course_error,
             speed,
             path_curvature,
             road_curvature,
             lane_width,
             vehicle_width,
             tlc_params,
+            sideslip=sideslip,
         )
     if code == "MAN":
         shape = np.broadcast_shapes(
@@ -284,7 +303,7 @@ def guidance_torque(
                 np.shape(a)
                 for a in (
                     lateral_offset,
-                    heading_error,
+                    course_error,
                     speed,
                     path_curvature,
                     road_curvature,
@@ -307,7 +326,7 @@ def figure3_data(
 ):
     """Data of the paper's Figure 3: torque against lateral deviation on a straight road.
 
-    Zero heading error and yaw rate, the given speed (130 km/h), both laws, each lane
+    Zero course error and yaw rate, the given speed (130 km/h), both laws, each lane
     width; lateral offsets span the positions where both wheels are inside the lane.
     Returns a long DataFrame with columns ``lane_width`` [m], ``lateral_offset`` [m],
     ``law`` ("REF" | "TLC"), ``torque`` [N·m, + counter-clockwise] and

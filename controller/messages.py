@@ -131,12 +131,21 @@ def _check_float(value: Any, name: str) -> float:
 class VehicleState:
     """The simulated vehicle relative to its lane, published by the sim node every step.
 
+    The lane state is that of the front-axle centre. ``course_error`` (the direction in
+    which that point travels − road tangent) is what the guidance laws use;
+    ``heading_error`` is the body's heading, which differs from it by the sideslip. A
+    setup that only knows the body heading sends ``course_error = heading_error`` and
+    ``lateral_velocity = NaN`` (:attr:`course_from_heading`); the controller then guides
+    on the heading and says so in its health.
+
     Values may be NaN or inf (the wire carries any IEEE double); deciding what to do with
-    them is the controller's safety layer's job, not the parser's.
+    them is the controller's safety layer's job, not the parser's. Version 1 payloads (no
+    course, no lateral velocity) still decode, as such a heading-only state.
     """
 
-    SCHEMA_VERSION: ClassVar[int] = 1
-    _STRUCT: ClassVar[struct.Struct] = struct.Struct("<BBQ9d")
+    SCHEMA_VERSION: ClassVar[int] = 2
+    _STRUCT: ClassVar[struct.Struct] = struct.Struct("<BBQ11d")
+    _STRUCT_V1: ClassVar[struct.Struct] = struct.Struct("<BBQ9d")
 
     seq: int
     """Step counter of the trial, 0-based [-]."""
@@ -147,9 +156,9 @@ class VehicleState:
     lateral_offset: float
     """Front-axle centre from the lane centre, + left [m]."""
     heading_error: float
-    """Vehicle heading − road tangent, + left [rad]."""
+    """Vehicle (body) heading − road tangent, + left [rad]."""
     speed: float
-    """Forward speed [m/s]."""
+    """Forward speed u [m/s]."""
     yaw_rate: float
     """Yaw rate, + left [rad/s]."""
     road_curvature: float
@@ -158,6 +167,10 @@ class VehicleState:
     """Lane width [m]."""
     steering_wheel_angle: float
     """Steering-wheel angle, + left [rad]."""
+    lateral_velocity: float
+    """v_y of the centre of gravity, + left [m/s]; NaN when unknown."""
+    course_error: float
+    """Direction of travel of the front-axle centre − road tangent, + left [rad]."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seq", _check_uint(self.seq, "seq", 64))
@@ -171,13 +184,15 @@ class VehicleState:
             "road_curvature",
             "lane_width",
             "steering_wheel_angle",
+            "lateral_velocity",
+            "course_error",
         ):
             object.__setattr__(self, name, _check_float(getattr(self, name), name))
 
     @property
-    def path_curvature(self) -> float:
-        """Curvature of the vehicle's path, yaw rate / speed [1/m] (0 at standstill)."""
-        return self.yaw_rate / self.speed if self.speed != 0.0 else 0.0
+    def course_from_heading(self) -> bool:
+        """True when the sender knows only the body heading (no lateral velocity)."""
+        return math.isnan(self.lateral_velocity)
 
     def to_bytes(self) -> bytes:
         return self._STRUCT.pack(
@@ -193,11 +208,17 @@ class VehicleState:
             self.road_curvature,
             self.lane_width,
             self.steering_wheel_angle,
+            self.lateral_velocity,
+            self.course_error,
         )
 
     @classmethod
     def from_bytes(cls, data: Any) -> VehicleState:
         buf = _as_bytes(data)
+        if len(buf) >= _HEADER.size and _HEADER.unpack_from(buf) == (_TYPE_VEHICLE_STATE, 1):
+            values = _unpack_exact(cls._STRUCT_V1, buf, _TYPE_VEHICLE_STATE, 1, cls.__name__)
+            heading_error = values[4]  # after seq, t, s, lateral_offset
+            return cls(*values, lateral_velocity=math.nan, course_error=heading_error)
         values = _unpack_exact(
             cls._STRUCT, buf, _TYPE_VEHICLE_STATE, cls.SCHEMA_VERSION, cls.__name__
         )

@@ -348,6 +348,8 @@ class SimCore:
             road_curvature=st.road_curvature,
             lane_width=st.lane_width,
             steering_wheel_angle=st.steering_wheel_angle,
+            lateral_velocity=st.lateral_velocity,
+            course_error=st.course_error,
         )
 
     def sample_row(self) -> Telemetry | None:

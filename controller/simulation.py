@@ -20,6 +20,10 @@ What a trial drives — law and its parameters, lane width, road, speed, kind, s
 ``controller.drive.DriveSpec`` (``TrialSpec.drive``), the value the rig's trial command
 carries too.
 
+The guidance, the simulated driver and the recorded ``tlc`` all see the front-axle
+centre's course (course_error = ψ_e + atan2(v_y + a·r, u), its speed and its path
+curvature, ``controller.vehicle.front_axle_velocity``), never the body heading.
+
 Randomness: each trial has its own generator seeded by its drive's ``seed`` and draws its
 motor-noise normals in blocks of :data:`NOISE_BLOCK` steps, so a trial gives identical
 results alone (TrialRun), in any batch, in any process.
@@ -64,11 +68,15 @@ from controller.vehicle import (
     SteeringWheelParams,
     VehicleParams,
     centring_torque,
+    front_axle_motion,
+    front_axle_speed,
+    front_axle_velocity,
     lane_rates,
     single_track_rates,
     speed_rate,
     wheel_rates,
 )
+from controller.vehicle import path_curvature as point_path_curvature
 
 # The kernels below call compiled code of the road, vehicle and driver modules.
 drop_stale_numba_cache(
@@ -82,15 +90,16 @@ TELEMETRY_RATE = 100.0
 VISUAL_PERIOD = 0.01
 """The simulated driver renews its visual estimate (its intent) every this many s (ours:
 100 Hz, far below its perception-action delay, and a tenth of the kernel's cost)."""
-MIN_GUIDANCE_SPEED = 0.1
-"""Path curvature = r / max(u, this) [m/s], so that a car at rest has a finite one."""
 
 # Columns of the kernel's state table.
 S, LAT, HEAD, VY, YAW_RATE, WHEEL, WHEEL_RATE, SPEED, NOISE, TIME = range(10)
 N_STATE = 10
-# Columns of the kernel's per-step outputs.
-OUT_DRIVER, OUT_ROAD_CURVATURE, OUT_PATH_CURVATURE, OUT_SEGMENT = range(4)
-N_OUT = 4
+# Columns of the kernel's per-step outputs (course, speed and path curvature are those of
+# the front-axle centre).
+OUT_DRIVER, OUT_ROAD_CURVATURE, OUT_PATH_CURVATURE, OUT_SEGMENT, OUT_COURSE, OUT_AXLE_SPEED = range(
+    6
+)
+N_OUT = 6
 # Columns of the recorded rows (100 Hz).
 REC_COLUMNS = (
     "t",
@@ -105,6 +114,8 @@ REC_COLUMNS = (
     "driver_torque",
     "guidance_torque",
     "segment",
+    "lateral_velocity",
+    "course_error",
 )
 N_REC = len(REC_COLUMNS)
 
@@ -234,13 +245,21 @@ def _rk4(
 
 
 @njit(cache=True)
-def _update_outputs(state, out, i, road):
-    """Road curvature, path curvature and segment at the current state of trial i."""
+def _update_outputs(state, out, i, road, vehicle):
+    """Road curvature, segment, and the front-axle centre's course error, speed and path
+    curvature at the current state of trial i."""
     starts, curvatures = road[0], road[1]
     segment = segment_near(state[i, S], int(out[i, OUT_SEGMENT]), starts)
     out[i, OUT_ROAD_CURVATURE] = segment_curvature(state[i, S], segment, starts, curvatures)
-    out[i, OUT_PATH_CURVATURE] = state[i, YAW_RATE] / max(state[i, SPEED], MIN_GUIDANCE_SPEED)
     out[i, OUT_SEGMENT] = segment
+    sideslip, _ = front_axle_velocity(state[i, SPEED], state[i, VY], state[i, YAW_RATE], vehicle[2])
+    course = state[i, HEAD] + sideslip
+    out[i, OUT_COURSE] = course
+    # Speed and path curvature from the recorded quantities (u, both angles, r), as
+    # controller.vehicle.front_axle_motion gives them to the controller and the analysis.
+    axle_speed = front_axle_speed(state[i, SPEED], course - state[i, HEAD])
+    out[i, OUT_AXLE_SPEED] = axle_speed
+    out[i, OUT_PATH_CURVATURE] = point_path_curvature(state[i, YAW_RATE], axle_speed)
 
 
 @njit(cache=True)
@@ -284,7 +303,7 @@ def _step_trials(
         s, y, psi, u = state[i, S], state[i, LAT], state[i, HEAD], state[i, SPEED]
         if k % intent_every == 0:
             intents[i, k % buffer_length] = intended_wheel_angle(
-                s, y, psi, u, driver, road, vehicle
+                s, y, out[i, OUT_COURSE], u, driver, road, vehicle
             )
         else:
             intents[i, k % buffer_length] = intents[i, (k - 1) % buffer_length]
@@ -317,6 +336,8 @@ def _step_trials(
                 rec[9] = out[i, OUT_DRIVER]
                 rec[10] = guidance[i]
                 rec[11] = out[i, OUT_SEGMENT]
+                rec[12] = state[i, VY]
+                rec[13] = out[i, OUT_COURSE]
                 n_rows[i] = row + 1
         x = (s, y, psi, state[i, VY], state[i, YAW_RATE], state[i, WHEEL], state[i, WHEEL_RATE], u)
         segment = int(out[i, OUT_SEGMENT])
@@ -325,7 +346,7 @@ def _step_trials(
         for j in range(8):
             state[i, j] = x[j]
         state[i, TIME] = (k + 1) * dt  # not a running sum: no drift in t
-        _update_outputs(state, out, i, road)
+        _update_outputs(state, out, i, road, vehicle)
         if state[i, SPEED] < stopped_speed and state[i, S] > 0.5 * stop_at:
             finished[i] = True
         else:
@@ -374,7 +395,7 @@ class _Batch:
         # with the intent of the initial state (the driver has been looking already).
         self.intents = np.zeros((n, int(self.delays.max(initial=0)) + 1))
         for i in range(n):
-            _update_outputs(self.state, self.out, i, self.road_arrays)
+            _update_outputs(self.state, self.out, i, self.road_arrays, self.vehicle)
             self.intents[i, :] = intended_wheel_angle(
                 0.0, 0.0, 0.0, 0.0, self.drivers[i], self.road_arrays, self.vehicle
             )
@@ -423,15 +444,18 @@ def telemetry_frame(
     s, lateral = data["s"], data["lateral_offset"]
     x, y, heading = road.pose(s, lateral) if len(s) else (s, s, s)
     speed = data["speed"]
-    path_curvature = data["yaw_rate"] / np.maximum(speed, MIN_GUIDANCE_SPEED)
+    axle_speed, curvature, sideslip = front_axle_motion(
+        speed, data["heading_error"], data["course_error"], data["yaw_rate"]
+    )
     tlc = time_to_lane_crossing(
         lateral,
-        data["heading_error"],
-        speed,
-        path_curvature,
+        data["course_error"],
+        axle_speed,
+        curvature,
         data["road_curvature"],
         lane_width,
         vehicle_width,
+        sideslip=sideslip,
     )
     segment = data["segment"].astype(np.int32)
     frame = pd.DataFrame(
@@ -443,6 +467,8 @@ def telemetry_frame(
             "yaw": np.asarray(heading, dtype=float) + data["heading_error"],
             "lateral_offset": lateral,
             "heading_error": data["heading_error"],
+            "course_error": data["course_error"],
+            "lateral_velocity": data["lateral_velocity"],
             "speed": speed,
             "yaw_rate": data["yaw_rate"],
             "road_curvature": data["road_curvature"],
@@ -513,17 +539,22 @@ def simulate_batch(
     report_every = max(1, round(1.0 / dt))
     for step in range(max_steps):
         for drive, rows_of in groups:
+            course = out[rows_of, OUT_COURSE]
+            axle_speed, curvature, sideslip = front_axle_motion(
+                state[rows_of, SPEED], state[rows_of, HEAD], course, state[rows_of, YAW_RATE]
+            )
             batch.guidance[rows_of] = guidance_torque(
                 drive.law,
                 state[rows_of, LAT],
-                state[rows_of, HEAD],
-                state[rows_of, SPEED],
-                out[rows_of, OUT_PATH_CURVATURE],
+                course,
+                axle_speed,
+                curvature,
                 out[rows_of, OUT_ROAD_CURVATURE],
                 widths[rows_of],
                 vehicle_width,
                 drive.reference_params,
                 drive.tlc_params,
+                sideslip=sideslip,
             )
         running = batch.step()
         if progress is not None and (step % report_every == 0 or running == 0):
@@ -563,15 +594,19 @@ class TrialState:
     lateral_offset: float
     """Front-axle centre from the lane centre [m], + left."""
     heading_error: float
-    """Car heading − road tangent [rad], + left."""
+    """Car (body) heading − road tangent [rad], + left."""
+    course_error: float
+    """Direction of travel of the front-axle centre − road tangent [rad], + left."""
+    lateral_velocity: float
+    """v_y of the centre of gravity [m/s], + left."""
     speed: float
-    """[m/s]"""
+    """Forward speed u [m/s]."""
     yaw_rate: float
     """[rad/s], + left."""
     road_curvature: float
     """[1/m], + left."""
     path_curvature: float
-    """yaw rate / speed [1/m]."""
+    """Path curvature of the front-axle centre, yaw rate / its speed [1/m]."""
     lane_width: float
     """[m]"""
     steering_wheel_angle: float
@@ -661,6 +696,8 @@ class TrialRun:
             yaw=heading + float(row[HEAD]),
             lateral_offset=lateral,
             heading_error=float(row[HEAD]),
+            course_error=float(out[OUT_COURSE]),
+            lateral_velocity=float(row[VY]),
             speed=float(row[SPEED]),
             yaw_rate=float(row[YAW_RATE]),
             road_curvature=float(out[OUT_ROAD_CURVATURE]),
@@ -677,14 +714,18 @@ class TrialRun:
     def telemetry_row(self) -> dict:
         """Every :data:`TELEMETRY_COLUMNS` entry for the current state (tlc computed here)."""
         st = self.state
+        axle_speed, curvature, sideslip = front_axle_motion(
+            st.speed, st.heading_error, st.course_error, st.yaw_rate
+        )
         tlc = time_to_lane_crossing(
             st.lateral_offset,
-            st.heading_error,
-            st.speed,
-            st.path_curvature,
+            st.course_error,
+            axle_speed,
+            curvature,
             st.road_curvature,
             st.lane_width,
             self.model.vehicle.front_track,
+            sideslip=sideslip,
         )
         row = {
             name: getattr(st, name)

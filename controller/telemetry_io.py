@@ -46,6 +46,8 @@ TELEMETRY_UNITS: dict[str, str] = {
     "yaw": "rad",
     "lateral_offset": "m",
     "heading_error": "rad",
+    "course_error": "rad",
+    "lateral_velocity": "m/s",
     "speed": "m/s",
     "yaw_rate": "rad/s",
     "road_curvature": "1/m",
@@ -59,7 +61,13 @@ TELEMETRY_UNITS: dict[str, str] = {
     "segment": "-",
     "section": "-",
 }
-"""Unit of every telemetry column (SI; angles and torques + counter-clockwise)."""
+"""Unit of every telemetry column (SI; angles and torques + counter-clockwise).
+
+``heading_error`` is the body heading − road tangent; ``course_error`` the direction in
+which the front-axle centre travels − road tangent (what TLC and guidance use);
+``lateral_velocity`` is v_y of the centre of gravity; ``speed`` the forward speed u.
+Files written before ``course_error`` existed lack the two columns:
+:func:`read_telemetry` reads them as they are (see ``backend.analysis.measures``)."""
 
 TELEMETRY_COLUMNS: tuple[str, ...] = tuple(TELEMETRY_UNITS)
 """All telemetry columns in file order."""

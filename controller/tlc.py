@@ -3,11 +3,22 @@
 TLC is the time until a front wheel reaches a lane boundary if speed and yaw rate stay
 constant (Godthelp, Milgram & Blaauw 1984; Van Winsum, Brookhuis & de Waard 2000).
 
-Geometry (ours, science.md): the body yaws rigidly about the instantaneous centre of
-rotation, so each front wheel moves on a circle (a line when the path curvature is zero);
-each lane boundary is a circle concentric with the lane centre (a line on a straight road).
-TLC is the earliest forward intersection divided by the wheel's speed along its path.
-No crossing gives ``inf``; a wheel already on or over the line gives 0.
+The state is that of the front-axle centre F: its lateral offset, its **course error**
+(the direction in which F actually travels − the road tangent; not the body heading,
+which differs from it by F's sideslip β_F, about 0.4° in the paper's curves), its speed
+V_F and its path curvature κ_F = yaw rate / V_F (``controller.vehicle``).
+
+Geometry (ours, docs/science.md): the body yaws rigidly about the true instantaneous
+centre of rotation C, which lies 1/κ_F to the left of F's course (not on the axle line
+unless β_F = 0). The front wheels sit ±vehicle_width/2 from F along the body's left
+normal, i.e. at the course normal turned by −β_F (the keyword ``sideslip``; 0 puts them
+on the course normal, on the line F-C). Each wheel moves on its circle about C (a line
+when κ_F = 0): its velocity is V_F·(e_χ − κ_F·q·e_ψ) for the wheel at q along the body
+normal, with e_χ the course and e_ψ the heading direction. Each lane boundary is a circle
+concentric with the lane centre (a line on a straight road), of the curvature of the
+current road segment (ours: the road ahead is not seen, docs/science.md). TLC is the
+earliest forward intersection divided by the wheel's speed along its path. No crossing
+gives ``inf``; a wheel already on or over the line gives 0.
 
 Local frame of the computation: origin at the lane-centre point beside the front-axle
 centre, x along the road tangent, y to the left. A point p = (X, Y) lies on the boundary
@@ -28,7 +39,8 @@ the first half turn, z < 0 the second, z = ±∞ exactly half a turn.
 
 The paper's four closed forms (its Eqs. 1-19, with the errata of science.md corrected)
 are below as ``tlc_straight_road_straight_path`` and friends; the tests show that each
-agrees with ``time_to_lane_crossing`` where it applies.
+agrees with ``time_to_lane_crossing`` where it applies (a point: zero width, for which
+course and heading coincide).
 """
 
 from __future__ import annotations
@@ -108,46 +120,52 @@ def lateral_offset_of_point(x, y, road_curvature):
 
 def _tlc_kernel(
     lateral_offset,
-    heading_error,
+    course_error,
     speed,
     path_curvature,
     road_curvature,
     lane_width,
     vehicle_width,
+    sideslip,
     side,
 ):
     if (
         math.isnan(lateral_offset)
-        or math.isnan(heading_error)
+        or math.isnan(course_error)
         or math.isnan(speed)
         or math.isnan(path_curvature)
         or math.isnan(road_curvature)
         or math.isnan(lane_width)
         or math.isnan(vehicle_width)
+        or math.isnan(sideslip)
     ):
         return math.nan
     half_lane = 0.5 * lane_width
-    cos_h = math.cos(heading_error)
-    sin_h = math.sin(heading_error)
+    cos_c = math.cos(course_error)
+    sin_c = math.sin(course_error)
+    heading = course_error - sideslip
+    cos_h = math.cos(heading)
+    sin_h = math.sin(heading)
     best = math.inf
     for wheel in range(2):
-        # Front wheels sit at ±vehicle_width/2 along the body's left normal n.
+        # Front wheels sit at ±vehicle_width/2 along the body's left normal n_ψ.
         q = 0.5 * vehicle_width if wheel == 0 else -0.5 * vehicle_width
         x0 = -q * sin_h
         y0 = lateral_offset + q * cos_h
         offset = lateral_offset_of_point(x0, y0, road_curvature)
         if (side != 2 and offset >= half_lane) or (side != 1 and offset <= -half_lane):
             return 0.0
-        # A body point at q·n moves with velocity v·(1 − κ·q)·(heading direction):
-        # it circles the instantaneous centre of rotation with curvature κ/|1 − κ·q|.
-        factor = 1.0 - path_curvature * q
-        wheel_speed = speed * abs(factor)
+        # Rigid body about the instantaneous centre: the wheel's velocity is
+        # V_F·(e_χ − κ·q·e_ψ); it circles the centre with curvature κ/|e_χ − κ·q·e_ψ|.
+        vx = cos_c - path_curvature * q * cos_h
+        vy = sin_c - path_curvature * q * sin_h
+        factor = math.hypot(vx, vy)
+        wheel_speed = speed * factor
         if speed <= 0.0 or wheel_speed == 0.0:
             continue
-        direction = 1.0 if factor > 0.0 else -1.0
-        k = path_curvature / abs(factor)
-        ex = direction * cos_h
-        ey = direction * sin_h
+        k = path_curvature / factor
+        ex = vx / factor
+        ey = vy / factor
         for boundary in range(2):
             if boundary == 0 and side == 2:
                 continue
@@ -162,24 +180,26 @@ def _tlc_kernel(
 
 
 tlc_jit = njit(cache=True, error_model="numpy")(_tlc_kernel)
-"""The scalar kernel for other compiled code: positional arguments of
-``time_to_lane_crossing`` and the side as an integer code of ``SIDES``."""
+"""The scalar kernel for other compiled code: the positional arguments of
+``time_to_lane_crossing``, then the sideslip [rad] and the side as an integer code of
+``SIDES``."""
 
 _tlc_ufunc = vectorize(
-    ["float64(float64, float64, float64, float64, float64, float64, float64, int64)"],
+    ["float64(float64, float64, float64, float64, float64, float64, float64, float64, int64)"],
     cache=True,
 )(_tlc_kernel)
 
 
 def time_to_lane_crossing(
     lateral_offset,
-    heading_error,
+    course_error,
     speed,
     path_curvature,
     road_curvature,
     lane_width,
     vehicle_width,
     *,
+    sideslip=0.0,
     side: str = "both",
 ):
     """Time [s] until the first front wheel reaches a lane boundary.
@@ -188,19 +208,29 @@ def time_to_lane_crossing(
     ----------
     lateral_offset : float or array
         Front-axle centre from the lane centre [m], + left.
-    heading_error : float or array
-        Vehicle heading − road tangent [rad], + left.
+    course_error : float or array
+        Direction of travel of the front-axle centre − road tangent [rad], + left: the
+        body heading error plus the front-axle sideslip β_F = atan2(v_y + a·r, u)
+        (``controller.vehicle.front_axle_velocity``). Not the body heading.
     speed : float or array
-        Forward speed [m/s]; zero or negative never crosses.
+        Speed of the front-axle centre along its course, V_F [m/s]; zero or negative never
+        crosses.
     path_curvature : float or array
-        Yaw rate / speed [1/m], + left; held constant.
+        Curvature of the front-axle centre's path, yaw rate / V_F [1/m], + left
+        (``controller.vehicle.path_curvature``); held constant.
     road_curvature : float or array
-        Curvature of the lane centre [1/m], + bending left; held constant.
+        Curvature of the lane centre [1/m], + bending left; held constant (the current
+        segment's).
     lane_width : float or array
         Distance between the two lane boundaries [m].
     vehicle_width : float or array
-        Front track width [m]; the wheels sit at ±vehicle_width/2 from the axle centre,
-        perpendicular to the heading.
+        Front track [m] (``controller.vehicle.VehicleParams.front_track``); the wheels sit
+        at ±vehicle_width/2 from the axle centre along the body's left normal.
+    sideslip : float or array
+        β_F = course_error − body heading error [rad]: turns the wheels' axle line from
+        the course normal to the body normal (0: wheels on the course normal). Moves a
+        wheel by at most (vehicle_width/2)·|β_F|; the path and its centre of rotation do
+        not depend on it.
     side : {"both", "left", "right"}
         Which boundary counts ("left" is +y).
 
@@ -213,7 +243,7 @@ def time_to_lane_crossing(
     Notes
     -----
     Exact for straight or curved road × straight or curved path, either boundary and
-    either heading; see the module docstring for the derivation of (A) and (B).
+    any course; see the module docstring for the derivation of (A) and (B).
     """
     try:
         side_code = SIDES[side]
@@ -222,12 +252,13 @@ def time_to_lane_crossing(
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         result = _tlc_ufunc(
             lateral_offset,
-            heading_error,
+            course_error,
             speed,
             path_curvature,
             road_curvature,
             lane_width,
             vehicle_width,
+            sideslip,
             side_code,
         )
     return float(result) if np.ndim(result) == 0 else result

@@ -38,7 +38,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from controller.guidance import DEFAULT_VEHICLE_WIDTH, PAPER_SPEED
+PAPER_SPEED = 130.0 / 3.6
+"""The paper's fixed driving speed [m/s]."""
+
+MIN_PATH_SPEED = 0.1
+"""Path curvature = yaw rate / max(point speed, this) [m/s]: a car at rest has a finite one."""
 
 
 @dataclass(frozen=True)
@@ -55,8 +59,10 @@ class VehicleParams:
     sqrt(L/K_us) ≈ 24 m/s (87 km/h), in the 65-100 km/h of ordinary passenger cars and on
     the understeering side as a heavy, front-heavy sedan is; steering ratio 16 (15-17 on
     such cars). At 130 km/h on the paper's 500 m curves this needs 18 deg at the wheel.
-    Front track 1.8 m, the width the TLC computation uses
-    (``controller.guidance.DEFAULT_VEHICLE_WIDTH``).
+    Front track 1.62 m (S-Class W222: 1.624 m; 7 Series G11: 1.622 m), the distance between
+    the front tyres' centre lines: the paper measures TLC margins from the front wheels,
+    so this, not the 1.9 m body width, is the width TLC uses
+    (``controller.guidance.DEFAULT_VEHICLE_WIDTH``; reasoning in docs/science.md).
     """
 
     mass: float = 2000.0
@@ -73,8 +79,8 @@ class VehicleParams:
     """C_r: cornering stiffness of the rear axle (both tyres) [N/rad]."""
     steering_ratio: float = 16.0
     """Steering-wheel angle per road-wheel angle [-]."""
-    front_track: float = DEFAULT_VEHICLE_WIDTH
-    """Front track width, used for TLC [m]."""
+    front_track: float = 1.62
+    """Front track: distance between the front tyres' centre lines, used for TLC [m]."""
     kinematic_speed: float = 1.0
     """Below this speed the model is the kinematic single-track model [m/s]."""
     dynamic_speed: float = 3.0
@@ -297,6 +303,59 @@ def lane_rates(lateral_offset, heading_error, speed, lateral_velocity, yaw_rate,
     ds = (speed * c - lateral * sn) / (1.0 - road_curvature * lateral_offset)
     dy = speed * sn + lateral * c
     return ds, dy, yaw_rate - road_curvature * ds
+
+
+# --- the front-axle centre: its course, speed and path curvature ---------------------------
+
+
+@njit(cache=True)
+def front_axle_velocity(speed, lateral_velocity, yaw_rate, a):
+    """(β_F, V_F): sideslip [rad, + left] and speed [m/s] of the front-axle centre.
+
+    The front-axle centre moves with body velocity (u, v_y + a·r), so it travels at the
+    angle β_F = atan2(v_y + a·r, u) to the body's heading: its course is heading + β_F,
+    and course_error = heading_error + β_F (the one definition of the course; numbers or
+    arrays).
+    """
+    lateral = lateral_velocity + a * yaw_rate
+    return np.arctan2(lateral, speed), np.hypot(speed, lateral)
+
+
+@njit(cache=True)
+def front_axle_speed(speed, sideslip):
+    """V_F [m/s] from the forward speed u and the front-axle sideslip β_F = course − heading.
+
+    The same V_F as :func:`front_axle_velocity` (u = V_F·cos β_F), for data that carry u
+    and the two angles (telemetry, ``VehicleState``) rather than v_y and a.
+    """
+    return np.abs(speed) / np.maximum(np.cos(sideslip), 1e-12)
+
+
+def front_axle_motion(speed, heading_error, course_error, yaw_rate):
+    """(V_F, κ_F, β_F) of the front-axle centre from a recorded state (telemetry,
+    ``VehicleState``: forward speed u, both angles, yaw rate; numbers or arrays).
+
+    Speed [m/s] (:func:`front_axle_speed`), path curvature [1/m] (:func:`path_curvature`)
+    and sideslip β_F = course_error − heading_error [rad]: with the lane offset and the
+    course error, the arguments of ``controller.tlc.time_to_lane_crossing`` and
+    ``controller.guidance.guidance_torque`` (``sideslip=β_F``).
+    """
+    sideslip = np.asarray(course_error, dtype=float) - np.asarray(heading_error, dtype=float)
+    axle_speed = front_axle_speed(np.asarray(speed, dtype=float), sideslip)
+    curvature = path_curvature(np.asarray(yaw_rate, dtype=float), axle_speed)
+    if np.ndim(curvature) == 0:
+        return float(axle_speed), float(curvature), float(sideslip)
+    return axle_speed, curvature, sideslip
+
+
+@njit(cache=True)
+def path_curvature(yaw_rate, point_speed):
+    """Curvature [1/m, + left] of the path of a body point: yaw rate / the point's speed.
+
+    Every guidance and TLC computation takes the front-axle centre's: ``point_speed`` is
+    its V_F (:func:`front_axle_velocity`); below :data:`MIN_PATH_SPEED` that is used.
+    """
+    return yaw_rate / np.maximum(point_speed, MIN_PATH_SPEED)
 
 
 # --- stand-alone vehicle (no road) ---------------------------------------------------------

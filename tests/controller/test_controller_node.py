@@ -12,7 +12,7 @@ import zenoh
 from backend.core.config import ZenohSettings
 from controller.controller_node import ControllerCore, ControllerOptions, main
 from controller.drive import DriveSpec
-from controller.guidance import TlcGuidanceParams, guidance_torque
+from controller.guidance import DEFAULT_VEHICLE_WIDTH, TlcGuidanceParams, guidance_torque
 from controller.messages import (
     GuidanceCommand,
     GuidanceFlags,
@@ -32,7 +32,8 @@ from controller.zenoh_session import (
 )
 
 DT = 0.001
-# Left of centre, heading further left, on a left bend: both laws push right (negative).
+FRONT_AXLE = 1.47  # a of the vehicle model [m]
+# Left of centre, heading further left, on a left bend, with sideslip: both laws push right.
 STATE = dict(
     s=100.0,
     lateral_offset=0.45,
@@ -42,7 +43,12 @@ STATE = dict(
     road_curvature=0.001,
     lane_width=3.0,
     steering_wheel_angle=0.1,
+    lateral_velocity=-0.25,
 )
+# The front-axle centre moves with (u, v_y + a·r) in the body frame.
+_AXLE_LATERAL = STATE["lateral_velocity"] + FRONT_AXLE * STATE["yaw_rate"]
+SIDESLIP = math.atan(_AXLE_LATERAL / STATE["speed"])
+STATE["course_error"] = STATE["heading_error"] + SIDESLIP
 
 
 def state(seq: int, **changes) -> bytes:
@@ -54,18 +60,22 @@ def core_for(law=None, **limits) -> ControllerCore:
     return ControllerCore(options, SimMotor(), start=0.0)
 
 
-def expected_law(law: str, **tlc_parameters) -> float:
+def expected_law(law: str, *, on_course: bool = True, **tlc_parameters) -> float:
+    """The law on the front-axle centre's course, speed and path curvature (or, to show
+    the difference, on the body heading)."""
+    axle_speed = math.hypot(STATE["speed"], _AXLE_LATERAL) if on_course else STATE["speed"]
     return float(
         guidance_torque(
             law,
             STATE["lateral_offset"],
-            STATE["heading_error"],
-            STATE["speed"],
-            STATE["yaw_rate"] / STATE["speed"],
+            STATE["course_error"] if on_course else STATE["heading_error"],
+            axle_speed,
+            STATE["yaw_rate"] / axle_speed,
             STATE["road_curvature"],
             STATE["lane_width"],
-            1.8,
+            DEFAULT_VEHICLE_WIDTH,
             tlc_params=TlcGuidanceParams(**tlc_parameters),
+            sideslip=SIDESLIP if on_course else 0.0,
         )
     )
 
@@ -87,6 +97,20 @@ def test_answers_converge_to_the_law(law):
         assert all(a.torque == 0.0 for a in answers)
     else:
         assert answers[-1].torque < 0.0  # left of centre → rightward correction
+        # The sideslip matters: the torque on the body heading would differ.
+        assert abs(expected_law(law) - expected_law(law, on_course=False)) > 1e-3
+    assert core.health(0.05).values["course_source"] == "course"
+
+
+def test_a_heading_only_sender_is_guided_on_the_heading_and_reported():
+    core = core_for("tlc", max_torque_rate=1000.0)
+    assert core.health(0.0).values["course_source"] == "none"
+    heading_only = dict(course_error=STATE["heading_error"], lateral_velocity=math.nan)
+    for k in range(20):
+        answer = core.handle_state(state(k, **heading_only), k * DT)
+    assert answer.torque == pytest.approx(expected_law("tlc", on_course=False), abs=1e-12)
+    values = core.health(0.02).values
+    assert values["course_source"] == "heading" and values["heading_only_states"] == 20
 
 
 def test_saturation_is_applied_to_the_law():
@@ -248,7 +272,9 @@ def test_node_over_zenoh_answers_survives_garbage_and_zeroes_on_stop():
             # loaded machine fills its queues: allow 1 %).
             assert len(answered & set(range(1, 201))) >= 198
             last = max((a for a in answers if a.seq == 200), key=lambda a: a.torque)
+            # The state has a lateral velocity: the node guides on the course.
             assert last.torque == pytest.approx(expected_law("tlc"))
+            assert wait_for(lambda: any(h.values["course_source"] == "course" for h in health))
             # The watchdog ramps to zero once states stop.
             assert wait_for(lambda: answers[-1].torque == 0.0 and answers[-1].flags & 4)
             assert wait_for(lambda: any(h.values["malformed"] == 4 for h in health))

@@ -101,11 +101,11 @@ def test_tlc_torque_by_hand():
         return (t * 0.1 + 10) / (t * 0.1 / 0.01 + 1)
 
     expected = -0.3 * (crit(left) - crit(right))  # code = −(Eq. 24)
-    torque, info = tlc_torque(d, 0.0, SPEED, 0.0, 0.0, 3.0, details=True)
+    torque, info = tlc_torque(d, 0.0, SPEED, 0.0, 0.0, 3.0, 1.8, details=True)
     assert info["tlc_left"] == pytest.approx(left, rel=1e-12)
     assert info["tlc_right"] == pytest.approx(right, rel=1e-12)
     assert torque == pytest.approx(expected, rel=1e-12)
-    assert tlc_torque(d, 0.0, SPEED, 0.0, 0.0, 3.0) == pytest.approx(expected, rel=1e-12)
+    assert tlc_torque(d, 0.0, SPEED, 0.0, 0.0, 3.0, 1.8) == pytest.approx(expected, rel=1e-12)
 
 
 def test_signs_left_of_centre_gets_rightward_torque():

@@ -35,7 +35,7 @@ def same_float(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
-vehicle_states = st.builds(VehicleState, seq, *([any_double] * 9))
+vehicle_states = st.builds(VehicleState, seq, *([any_double] * 11))
 
 
 @given(vehicle_states)
@@ -46,14 +46,26 @@ def test_vehicle_state_round_trip(state):
 
 
 def test_vehicle_state_layout_matches_independent_struct():
-    state = VehicleState(7, 0.5, 12.0, 0.1, -0.02, 36.1, 0.01, 0.002, 3.0, 0.05)
-    # Packed by hand: type 1, version 1, uint64 seq, nine little-endian doubles.
-    expected = struct.pack("<BBQ", 1, 1, 7) + b"".join(
+    values = (0.5, 12.0, 0.1, -0.02, 36.1, 0.01, 0.002, 3.0, 0.05, -0.2, -0.025)
+    state = VehicleState(7, *values)
+    # Packed by hand: type 1, version 2, uint64 seq, eleven little-endian doubles.
+    expected = struct.pack("<BBQ", 1, 2, 7) + b"".join(struct.pack("<d", v) for v in values)
+    assert state.to_bytes() == expected
+    assert len(expected) == 98
+    assert (state.lateral_velocity, state.course_error) == (-0.2, -0.025)
+    assert not state.course_from_heading
+
+
+def test_vehicle_state_version_1_decodes_as_heading_only():
+    # A version-1 sender (before the course existed) knows only the body heading.
+    old = struct.pack("<BBQ", 1, 1, 7) + b"".join(
         struct.pack("<d", v) for v in (0.5, 12.0, 0.1, -0.02, 36.1, 0.01, 0.002, 3.0, 0.05)
     )
-    assert state.to_bytes() == expected
-    assert len(expected) == 82
-    assert state.path_curvature == pytest.approx(0.01 / 36.1)
+    state = VehicleState.from_bytes(old)
+    assert state.course_error == state.heading_error == -0.02
+    assert math.isnan(state.lateral_velocity) and state.course_from_heading
+    with pytest.raises(MessageError, match="expected"):
+        VehicleState.from_bytes(old + b"\x00")
 
 
 @given(seq, finite, any_double, st.sampled_from(LAWS), st.integers(0, 127))
@@ -126,7 +138,7 @@ def test_telemetry_records_and_validation():
 
 
 binary_types = [
-    (VehicleState, VehicleState(1, *([0.0] * 9)).to_bytes()),
+    (VehicleState, VehicleState(1, *([0.0] * 11)).to_bytes()),
     (GuidanceCommand, GuidanceCommand(1, 0.0, 0.0, "REF").to_bytes()),
     (WheelState, WheelState(1, 0.0, 0.0, 0.0).to_bytes()),
     (Telemetry, Telemetry(("t",), ((0.0,),)).to_bytes()),

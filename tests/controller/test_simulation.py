@@ -16,6 +16,7 @@ from controller.road import load_road
 from controller.simulation import TrialRun, TrialSpec, simulate_batch
 from controller.telemetry_io import TELEMETRY_COLUMNS
 from controller.tlc import time_to_lane_crossing
+from controller.vehicle import VehicleParams, front_axle_motion
 
 SHORT = load_road("test_short")
 
@@ -71,16 +72,20 @@ def test_telemetry_pose_and_tlc_are_consistent(short_batch):
     np.testing.assert_allclose(frame["y"], y, atol=1e-9)
     np.testing.assert_allclose(frame["yaw"], heading + frame["heading_error"], atol=1e-12)
     moving = frame[frame["speed"] > 1.0]
+    # On the front-axle centre's course, its speed u/cos(β) and path curvature r/V.
+    sideslip = (moving["course_error"] - moving["heading_error"]).to_numpy()
+    axle_speed = moving["speed"].to_numpy() / np.cos(sideslip)
     tlc = time_to_lane_crossing(
         moving["lateral_offset"].to_numpy(),
-        moving["heading_error"].to_numpy(),
-        moving["speed"].to_numpy(),
-        (moving["yaw_rate"] / moving["speed"]).to_numpy(),
+        moving["course_error"].to_numpy(),
+        axle_speed,
+        moving["yaw_rate"].to_numpy() / axle_speed,
         moving["road_curvature"].to_numpy(),
         3.0,
-        1.8,
+        VehicleParams().front_track,
+        sideslip=sideslip,
     )
-    np.testing.assert_allclose(moving["tlc"], tlc)
+    np.testing.assert_allclose(moving["tlc"], tlc, rtol=1e-9)
     s_back, lateral_back = SHORT.local_coordinates(frame["x"].to_numpy(), frame["y"].to_numpy())
     np.testing.assert_allclose(s_back, frame["s"], atol=1e-9)
     np.testing.assert_allclose(lateral_back, frame["lateral_offset"], atol=1e-9)
@@ -91,14 +96,18 @@ def test_guidance_in_telemetry_is_the_core_law(short_batch):
     specs, frames = short_batch
     for spec, frame in zip(specs[1:], frames[1:], strict=True):
         moving = frame[frame["speed"] > 1.0]
+        axle_speed, curvature, sideslip = front_axle_motion(
+            moving["speed"], moving["heading_error"], moving["course_error"], moving["yaw_rate"]
+        )
         expected = guidance_torque(
             spec.drive.law,
             moving["lateral_offset"].to_numpy(),
-            moving["heading_error"].to_numpy(),
-            moving["speed"].to_numpy(),
-            (moving["yaw_rate"] / moving["speed"]).to_numpy(),
+            moving["course_error"].to_numpy(),
+            axle_speed,
+            curvature,
             moving["road_curvature"].to_numpy(),
             spec.lane_width,
+            sideslip=sideslip,
         )
         np.testing.assert_allclose(moving["guidance_torque"], expected, rtol=1e-12, atol=1e-12)
 
@@ -141,14 +150,19 @@ def test_trial_run_reproduces_the_batch(short_batch):
     k = 0
     while not run.finished:
         st = run.state
+        axle_speed, curvature, sideslip = front_axle_motion(
+            st.speed, st.heading_error, st.course_error, st.yaw_rate
+        )
+        assert curvature == st.path_curvature
         torque = guidance_torque(
             spec.drive.law,
             st.lateral_offset,
-            st.heading_error,
-            st.speed,
-            st.path_curvature,
+            st.course_error,
+            axle_speed,
+            curvature,
             st.road_curvature,
             spec.lane_width,
+            sideslip=sideslip,
         )
         if k % 10 == 0:
             rows.append((st.t, st.s, st.lateral_offset, st.steering_wheel_angle, torque))

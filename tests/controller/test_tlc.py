@@ -32,34 +32,45 @@ def _lateral_offset_world(x, y, road_curvature):
     return radius - np.sign(radius) * np.hypot(x, y - radius)
 
 
-def brute_force_tlc(states, horizon=8.0, dt=1e-3):
-    """First time a front wheel is on or beyond a boundary, by RK4 steps of the pose.
+FRONT_AXLE = 1.47  # CG to front axle [m]: where the brute force puts the centre of gravity
 
-    ``states`` holds arrays lateral_offset, heading_error, speed, path_curvature,
-    lane_width, vehicle_width (one road curvature for the batch). Returns times (inf if
-    none within ``horizon``) and the crossing slope |d margin/dt| to spot grazing cases.
+
+def brute_force_tlc(states, horizon=8.0, dt=1e-3):
+    """First time a front wheel is on or beyond a boundary, by RK4 steps of the rigid body.
+
+    ``states`` holds arrays lateral_offset, course_error, speed, path_curvature,
+    road_curvature (one for the batch), lane_width, vehicle_width and sideslip, all of the
+    front-axle centre F. The body is set up from them and then integrated on its own: body
+    heading ψ = course − sideslip, body-frame velocity of F (V·cos β, V·sin β), yaw rate
+    r = κ·V; the centre of gravity sits FRONT_AXLE behind F and moves with constant
+    body-frame velocity (u, v_F − a·r); the wheels sit at (a, ±w/2) in the body frame.
+    Returns times (inf if none within ``horizon``) and the crossing slope |d margin/dt| to
+    spot grazing cases.
     """
-    lateral_offset, heading, speed, path_curvature, road_curvature, lane_width, width = states
-    n = lateral_offset.size
-    x = np.zeros(n)
-    y = lateral_offset.astype(float).copy()
-    yaw = heading.astype(float).copy()
+    lateral_offset, course, speed, path_curvature, road_curvature, lane_width, width, slip = states
+    a = FRONT_AXLE
+    yaw = (course - slip).astype(float)
+    u = speed * np.cos(slip)
     yaw_rate = path_curvature * speed
+    v_cg = speed * np.sin(slip) - a * yaw_rate
+    x = -a * np.cos(yaw)
+    y = lateral_offset - a * np.sin(yaw)
 
     def margins(x, y, yaw):
         out = []
         for q in (0.5 * width, -0.5 * width):
-            wx = x - q * np.sin(yaw)
-            wy = y + q * np.cos(yaw)
+            wx = x + a * np.cos(yaw) - q * np.sin(yaw)
+            wy = y + a * np.sin(yaw) + q * np.cos(yaw)
             r = _lateral_offset_world(wx, wy, road_curvature)
             out.append(0.5 * lane_width - r)
             out.append(r + 0.5 * lane_width)
         return np.min(out, axis=0)
 
     def derivative(yaw):
-        return speed * np.cos(yaw), speed * np.sin(yaw), yaw_rate
+        c, s = np.cos(yaw), np.sin(yaw)
+        return u * c - v_cg * s, u * s + v_cg * c, yaw_rate
 
-    found = np.full(n, np.inf)
+    found = np.full(n := lateral_offset.size, np.inf)
     slope = np.full(n, np.nan)
     previous = margins(x, y, yaw)
     found[previous <= 0.0] = 0.0
@@ -83,17 +94,28 @@ def brute_force_tlc(states, horizon=8.0, dt=1e-3):
 
 def random_states(rng, n, *, road_curved, path_curved):
     lane_width = rng.choice([3.0, 5.0], n)
-    width = rng.choice([0.0, 1.6, 1.8], n)
+    width = rng.choice([0.0, 1.62, 1.8], n)
     room = 0.5 * (lane_width - width)
     lateral_offset = rng.uniform(-1.05, 1.05, n) * room  # a few start over the line
-    heading = rng.normal(0.0, 0.04, n) + rng.choice([0.0, 0.3], n, p=[0.9, 0.1]) * rng.normal(
+    course = rng.normal(0.0, 0.04, n) + rng.choice([0.0, 0.3], n, p=[0.9, 0.1]) * rng.normal(size=n)
+    # Front-axle sideslip: ~0.4° at speed in curves, large in a few (slow, steered) cases.
+    sideslip = rng.normal(0.0, 0.01, n) + rng.choice([0.0, 0.2], n, p=[0.9, 0.1]) * rng.normal(
         size=n
     )
     speed = rng.uniform(5.0, 40.0, n)
     path_curvature = rng.uniform(-0.012, 0.012, n) if path_curved else np.zeros(n)
     road_radius = rng.uniform(200.0, 2000.0) * rng.choice([-1.0, 1.0])
     road_curvature = 1.0 / road_radius if road_curved else 0.0
-    return lateral_offset, heading, speed, path_curvature, road_curvature, lane_width, width
+    return (
+        lateral_offset,
+        course,
+        speed,
+        path_curvature,
+        road_curvature,
+        lane_width,
+        width,
+        sideslip,
+    )
 
 
 @pytest.mark.parametrize("road_curved", [False, True], ids=["straight_road", "curved_road"])
@@ -104,10 +126,8 @@ def test_matches_brute_force_simulation(road_curved, path_curved):
         states = random_states(rng, 400, road_curved=road_curved, path_curved=path_curved)
         horizon = 8.0
         expected, slope = brute_force_tlc(states, horizon=horizon)
-        lateral_offset, heading, speed, path_curvature, road_curvature, lane_width, width = states
-        got = time_to_lane_crossing(
-            lateral_offset, heading, speed, path_curvature, road_curvature, lane_width, width
-        )
+        *args, sideslip = states
+        got = time_to_lane_crossing(*args, sideslip=sideslip)
         # Grazing paths (touching the line at a near-zero closing speed) are ill-posed for
         # a stepped search; everything else must agree to well within 1 ms.
         grazing = np.isfinite(expected) & (expected > 0) & (slope < 1e-3)
@@ -118,6 +138,17 @@ def test_matches_brute_force_simulation(road_curved, path_curved):
         assert np.all(got[check & ~within] >= horizon - 1e-3)
         assert grazing.mean() < 0.02
         assert (expected == 0).any() and np.isfinite(expected[expected > 0]).any()
+
+
+def test_the_path_starts_along_the_course_not_the_heading():
+    # Body parallel to the road, but the front axle travels 0.4° to the right (sideslip):
+    # a straight path on a straight road crosses the right line; wheels on the body normal.
+    lateral, sideslip = 0.1, math.radians(-0.4)
+    margin = 1.5 + lateral - 0.81  # right wheel at y = lateral − 0.81 (heading 0)
+    expected = margin / (SPEED * math.sin(-sideslip))
+    got = time_to_lane_crossing(lateral, sideslip, SPEED, 0.0, 0.0, 3.0, 1.62, sideslip=sideslip)
+    assert got == pytest.approx(expected, rel=1e-12)
+    assert time_to_lane_crossing(lateral, 0.0, SPEED, 0.0, 0.0, 3.0, 1.62) == math.inf
 
 
 # --- Hand-derived values ---------------------------------------------------------------

@@ -49,7 +49,8 @@ def _linear_steady_state(params: VehicleParams, speed: float, radius: float):
 def test_parameters_are_a_heavy_sedan():
     assert 1800.0 <= PARAMS.mass <= 2300.0
     assert 2.9 <= PARAMS.wheelbase <= 3.2
-    assert PARAMS.front_track == DEFAULT_VEHICLE_WIDTH == 1.8
+    # Front track (tyre centre lines), not body width: the paper measures from the wheels.
+    assert 1.55 <= PARAMS.front_track == DEFAULT_VEHICLE_WIDTH <= 1.65
     understeer_deg_per_g = math.degrees(PARAMS.understeer_gradient) * 9.81
     assert 1.0 < understeer_deg_per_g < 4.0
 

@@ -98,7 +98,7 @@ def _telemetry_rows(n: int, t0: float) -> tuple[tuple, ...]:
 
 def bad_payloads(rng: random.Random) -> dict[str, list[bytes]]:
     """Payload lists by key name (under ``steerlab/{rig}/``)."""
-    state = VehicleState(5, 0.005, 1.0, 0.1, 0.01, 36.1, 0.0, 0.0, 3.0, 0.0).to_bytes()
+    state = VehicleState(5, 0.005, 1.0, 0.1, 0.01, 36.1, 0.0, 0.0, 3.0, 0.0, 0.0, 0.01).to_bytes()
     torque = GuidanceCommand(5, 0.005, 1.0, "ref", 0).to_bytes()
     wheel = WheelState(1, 0.1, 0.2, 0.0).to_bytes()
     telemetry = Telemetry(TELEMETRY_COLUMNS, _telemetry_rows(3, 0.0)).to_bytes()
@@ -111,9 +111,9 @@ def bad_payloads(rng: random.Random) -> dict[str, list[bytes]]:
             *_binary_family(state, rng),
             torque,  # a valid message of another type
             # parseable, out of range: the controller's safety layer must neutralise these
-            VehicleState(2**63, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN, NAN).to_bytes(),
-            VehicleState(7, INF, 1e300, -INF, INF, -1.0, 1e9, 5.0, -3.0, 1e6).to_bytes(),
-            VehicleState(9, 0.009, 0.0, 1e6, 3.0, 36.0, 0.0, 0.0, 0.0, 0.0).to_bytes(),
+            VehicleState(2**63, *([NAN] * 11)).to_bytes(),
+            VehicleState(7, INF, 1e300, -INF, INF, -1.0, 1e9, 5.0, -3.0, 1e6, NAN, -INF).to_bytes(),
+            VehicleState(9, 0.009, 0.0, 1e6, 3.0, 36.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0).to_bytes(),
         ],
         GUIDANCE_TORQUE: [
             *_binary_family(torque, rng),

@@ -70,7 +70,8 @@ PUBLISHER = textwrap.dedent(
                     state = VehicleState(seq=20 * step + i, t=t, s=s, lateral_offset=lateral,
                                          heading_error=0.0, speed=30.0, yaw_rate=0.0,
                                          road_curvature=road.curvature_at(s), lane_width=5.0,
-                                         steering_wheel_angle=0.0)
+                                         steering_wheel_angle=0.0, lateral_velocity=0.0,
+                                         course_error=0.0)
                     states.put(state.to_bytes())
                 time.sleep(0.005)
             step += 1
