@@ -67,7 +67,7 @@ class AnalysisSettings:
     tlc_cap: float = DEFAULT_TLC_CAP
     """Cap for infinite TLC [s]."""
     vehicle_width: float | None = None
-    """Front track for TLC [m]; None = each file's metadata (default 1.8 m)."""
+    """Front track for TLC [m]; None = each file's metadata (default: the vehicle model's)."""
     reversal_gap_deg: float = DEFAULT_REVERSAL_GAP_DEG
     """Steering reversal gap [deg]."""
     reversal_cutoff: float = DEFAULT_REVERSAL_CUTOFF
@@ -201,6 +201,8 @@ Recompute the measures from the telemetry (settings in analysis_settings.json):
 
 Units: SI (m, s, rad, N·m) except *_deg columns; ISO 8855 signs (y left, angles and torques
 + counter-clockwise). Infinite TLC is capped at tlc_cap seconds (see analysis_settings.json).
+TLC is on the front-axle centre's course; rows whose telemetry predates `course_error` say
+tlc_basis = body_heading in measures.csv (and Table 1 labels their TLC so).
 """
 
 
@@ -365,6 +367,9 @@ def build_bundle_folder(
                 "environment": environment(),
                 "study": study.name,
                 **settings.to_dict(),
+                "tlc_basis": sorted(set(measures["tlc_basis"].dropna()))
+                if "tlc_basis" in measures
+                else ["body_heading"],
                 "telemetry_format": telemetry_format,
                 "statistics_error": statistics_error,
                 **({"metadata": study.metadata} if study.metadata else {}),

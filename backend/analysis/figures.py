@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from backend.analysis.measures import DEFAULT_VEHICLE_WIDTH
+
 CONDITION_COLORS = {"MAN": "#555555", "REF": "#0072B2", "TLC": "#D55E00"}
 """Colour-blind-safe colours (Okabe-Ito) per condition of the paper."""
 OTHER_COLORS = ("#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000")
@@ -89,7 +91,7 @@ def save_figure(
 # --- Figure 3 -----------------------------------------------------------------------------
 
 
-def figure3(data: pd.DataFrame | None = None, vehicle_width: float = 1.8):
+def figure3(data: pd.DataFrame | None = None, vehicle_width: float = DEFAULT_VEHICLE_WIDTH):
     """Figure 3: |guidance torque| against lateral deviation, one panel per road width.
 
     `data` is `controller.guidance.figure3_data()` output (computed when None): columns
@@ -439,7 +441,7 @@ def trajectory_figure(
     *,
     tlc: np.ndarray | None = None,
     tlc_cap: float = 20.0,
-    vehicle_width: float = 1.8,
+    vehicle_width: float = DEFAULT_VEHICLE_WIDTH,
     title: str | None = None,
     window: tuple[float, float] | None = None,
 ):

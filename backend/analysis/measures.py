@@ -8,6 +8,11 @@ from the recorded state with the one core function `controller.tlc.time_to_lane_
 infinite TLC (parallel driving) is capped at a declared cap (default 20 s) that is written into
 every row, because the paper does not say how it entered its median.
 
+TLC is on the front-axle centre's course (`course_error`). Files recorded before that column
+existed are still read: their TLC can only be on the body heading (`heading_error`, no
+sideslip), and every row, Table 1 and the bundle say so (`tlc_basis` = "body_heading"
+instead of "course"), so the two are never silently mixed.
+
 Measures (columns of `trial_measures` / `measures_table`)
 ---------------------------------------------------------
 - `mean_abs_lateral_position` [m]: mean of |lateral_offset|.
@@ -23,7 +28,7 @@ Measures (columns of `trial_measures` / `measures_table`)
 - `n_samples` [-], `duration` [s]: samples and time analysed.
 - Settings recorded with every row: `window_start` [s], `window_end` [s], `section` (the
   filter, "all" for none), `tlc_cap` [s], `vehicle_width` [m], `reversal_gap_deg` [deg],
-  `reversal_cutoff` [Hz].
+  `reversal_cutoff` [Hz], `tlc_basis` ("course" or "body_heading", see above).
 
 References
 ----------
@@ -82,8 +87,12 @@ SETTING_COLUMNS = (
     "vehicle_width",
     "reversal_gap_deg",
     "reversal_cutoff",
+    "tlc_basis",
 )
 """Bookkeeping and settings columns recorded in every row."""
+TLC_BASES = ("course", "body_heading")
+"""What a TLC was computed on: the front-axle centre's course, or (files without
+`course_error`) the body heading."""
 REQUIRED_TELEMETRY = (
     "t",
     "lateral_offset",
@@ -95,7 +104,8 @@ REQUIRED_TELEMETRY = (
     "steering_wheel_angle",
     "guidance_torque",
 )
-"""Telemetry columns the measures need (plus `section` when filtering by section)."""
+"""Telemetry columns the measures need (plus `section` when filtering by section, and
+`course_error` for course-based TLC)."""
 
 _CACHE_VERSION = 2
 
@@ -117,35 +127,42 @@ def _check_window(window: tuple[float, float]) -> tuple[float, float]:
     return start, end
 
 
+def tlc_basis(frame: pd.DataFrame) -> str:
+    """ "course" when the telemetry has `course_error`, else "body_heading" (older files)."""
+    return "course" if "course_error" in frame.columns else "body_heading"
+
+
 def compute_tlc(frame: pd.DataFrame, vehicle_width: float = DEFAULT_VEHICLE_WIDTH) -> np.ndarray:
     """TLC [s] of every telemetry row, recomputed from the recorded state (inf = no crossing).
 
-    Uses `controller.tlc.time_to_lane_crossing` with path_curvature = yaw_rate / speed;
-    a standing vehicle (speed <= 0) never crosses, so its TLC is inf.
+    Uses `controller.tlc.time_to_lane_crossing` on the front-axle centre's course, speed and
+    path curvature (`controller.vehicle.front_axle_motion` of speed, heading_error,
+    course_error, yaw_rate). Without `course_error` (see `tlc_basis`) the course is taken
+    as the body heading. A standing vehicle (speed <= 0) never crosses: its TLC is inf.
     """
     from controller.tlc import time_to_lane_crossing
+    from controller.vehicle import front_axle_motion
 
+    heading = frame["heading_error"].to_numpy(dtype=float)
+    course = frame["course_error"].to_numpy(dtype=float) if "course_error" in frame else heading
     speed = frame["speed"].to_numpy(dtype=float)
-    moving = speed > 0.0
-    path_curvature = np.divide(
-        frame["yaw_rate"].to_numpy(dtype=float),
-        speed,
-        out=np.zeros_like(speed),
-        where=moving,
+    axle_speed, curvature, sideslip = front_axle_motion(
+        speed, heading, course, frame["yaw_rate"].to_numpy(dtype=float)
     )
     tlc = np.asarray(
         time_to_lane_crossing(
             frame["lateral_offset"].to_numpy(dtype=float),
-            frame["heading_error"].to_numpy(dtype=float),
-            speed,
-            path_curvature,
+            course,
+            np.where(speed > 0.0, axle_speed, 0.0),
+            curvature,
             frame["road_curvature"].to_numpy(dtype=float),
             frame["lane_width"].to_numpy(dtype=float),
             float(vehicle_width),
+            sideslip=sideslip,
         ),
         dtype=float,
     )
-    return tlc
+    return np.atleast_1d(tlc)
 
 
 def reversal_indices(
@@ -312,6 +329,7 @@ def trial_measures_by_section(
             "vehicle_width": float(vehicle_width),
             "reversal_gap_deg": float(reversal_gap_deg),
             "reversal_cutoff": float(reversal_cutoff),
+            "tlc_basis": tlc_basis(frame),
         }
         results[label] = result
         if n < 2:
@@ -363,9 +381,10 @@ def resolve_telemetry_path(file: str | os.PathLike, telemetry_dir: str | os.Path
 def _code_fingerprint() -> str:
     """Hash of the code that computes the measures, so a changed TLC or measure invalidates."""
     import controller.tlc
+    import controller.vehicle
 
     digest = hashlib.sha256()
-    for module_file in (__file__, controller.tlc.__file__):
+    for module_file in (__file__, controller.tlc.__file__, controller.vehicle.__file__):
         digest.update(Path(module_file).read_bytes())
     return digest.hexdigest()[:16]
 
@@ -388,7 +407,7 @@ def _read_for_measures(path: Path) -> tuple[pd.DataFrame, dict]:
     raw = (schema.metadata or {}).get(b"steerlab")
     if raw is None:
         return read_trial_telemetry(path)
-    columns = [c for c in (*REQUIRED_TELEMETRY, "section") if c in schema.names]
+    columns = [c for c in (*REQUIRED_TELEMETRY, "course_error", "section") if c in schema.names]
     table = pq.read_table(path, columns=columns)
     data = {}
     for name in columns:
@@ -477,7 +496,7 @@ def measures_table(
     window, tlc_cap, reversal_gap_deg, reversal_cutoff : see `trial_measures`.
     section : one filter (None = "all") or a sequence of them, e.g. `(None, "straight",
         "curved")` for one row per trial per section.
-    vehicle_width : [m]; None = the file's metadata `vehicle_width`, else 1.8 m.
+    vehicle_width : [m]; None = the file's metadata `vehicle_width`, else the vehicle model's.
     cache_dir : where the cache lives (default `telemetry_dir/.measures_cache`). Each file's
         measures are cached under its resolved path, size, mtime and the settings (and a hash
         of the measuring code), so asking again is a file read.

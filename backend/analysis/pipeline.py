@@ -141,6 +141,9 @@ def analyze_folder(
         if column in measures.columns:
             values = sorted(set(measures[column].dropna().astype(float)))
             settings[column] = values[0] if len(values) == 1 else values
+    settings["tlc_basis"] = (
+        sorted(set(measures["tlc_basis"].dropna())) if "tlc_basis" in measures else ["body_heading"]
+    )
     settings["sections"] = sorted(set(anova["section"]))
     settings["lane_widths"] = sorted(set(anova["lane_width"].astype(float)))
     path = out_dir / "analysis_settings.json"

@@ -70,6 +70,23 @@ def table1_columns(conditions) -> tuple[str, ...]:
 
 DASH = "–"
 
+TLC_MEASURES = ("median_tlc", "min_tlc", "p15_tlc")
+"""Measures computed from TLC: their label names the TLC's basis when it is not the course."""
+
+
+def tlc_basis_note(measures: pd.DataFrame) -> str | None:
+    """None when every TLC in `measures` is on the front-axle course, else the note that
+    labels the TLC rows: body-heading TLC (files without `course_error`, or a measures
+    table older than the `tlc_basis` column), or a mix of both."""
+    bases = set(measures["tlc_basis"].dropna()) if "tlc_basis" in measures else set()
+    if "tlc_basis" not in measures or measures["tlc_basis"].isna().any():
+        bases.add("body_heading")
+    if bases == {"course"}:
+        return None
+    if bases == {"body_heading"}:
+        return "body-heading TLC"
+    return "MIXED course and body-heading TLC"
+
 
 def _mean_sd(values: np.ndarray, decimals: int) -> str:
     if values.size == 0:
@@ -122,6 +139,7 @@ def table1(
     if data.empty:
         raise ValueError(f"no test trials for lane width {lane_width} m, section {section!r}")
     levels = list(conditions) if conditions is not None else condition_levels(measures)
+    note = tlc_basis_note(data)
 
     def pick(frame: pd.DataFrame, dv: str, name: str) -> pd.DataFrame:
         return frame[
@@ -136,7 +154,10 @@ def table1(
         if dv not in data.columns:
             raise ValueError(f"measures table has no column {dv!r}")
         compared = measure_conditions(dv, measures, levels)
-        row = {"measure": dv, "label": MEASURE_LABELS.get(dv, dv), "source": "steerlab"}
+        label = MEASURE_LABELS.get(dv, dv)
+        if note is not None and dv in TLC_MEASURES:
+            label = f"{label} ({note})"
+        row = {"measure": dv, "label": label, "source": "steerlab"}
         for condition in levels:
             values = data.loc[data["condition"] == condition, dv].to_numpy(dtype=float)
             row[condition] = _mean_sd(values, decimals) if condition in compared else DASH

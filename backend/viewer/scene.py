@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller.guidance import DEFAULT_VEHICLE_WIDTH, TLC_PARAMS, TlcGuidanceParams, tlc_torque
+from controller.vehicle import front_axle_motion
 
 ROAD_STEP = 4.0
 """Default spacing of road samples along the lane centre [m]; on a 500 m radius the chord
@@ -476,31 +477,39 @@ def uncertainty_paths(
     vehicle_width: float = DEFAULT_VEHICLE_WIDTH,
     params: TlcGuidanceParams = TLC_PARAMS,
     *,
+    course_error: float | None = None,
     horizon: float = 5.0,
     points: int = 40,
     z: float = 0.06,
 ) -> tuple[UncertaintyPath, UncertaintyPath]:
     """The left (κ + λ) and right (κ − λ) uncertainty paths from the current state.
 
-    ``x, y, yaw`` are the world pose of the front-axle centre (telemetry); the lane-relative
-    state goes to ``controller.guidance.tlc_torque(..., details=True)`` for the two TLCs.
-    The body yaws rigidly with the centre's path, so at time t the centre has driven v·t
-    on its circle and the wheel sits ±vehicle_width/2 along the body's left normal.
+    ``x, y, yaw`` are the world pose of the front-axle centre and the body heading
+    (telemetry); the lane-relative state goes to
+    ``controller.guidance.tlc_torque(..., details=True)`` for the two TLCs. The paths start
+    along the front-axle centre's course (``course_error``; None = the body heading, for
+    telemetry without it) with its speed u/cos β and curvature κ ± λ; the body yaws
+    rigidly with the centre's path, so at time t the wheel sits ±vehicle_width/2 along the
+    body's left normal, which stays β behind the course.
     """
     if points < 2:
         raise ValueError(f"points must be >= 2, got {points}")
     if not horizon > 0.0:
         raise ValueError(f"horizon must be > 0 s, got {horizon}")
-    path_curvature = yaw_rate / speed if speed > 0.0 else 0.0
+    course = heading_error if course_error is None else course_error
+    axle_speed, path_curvature, sideslip = front_axle_motion(
+        max(speed, 0.0), heading_error, course, yaw_rate
+    )
     _, details = tlc_torque(
         lateral_offset,
-        heading_error,
-        speed,
+        course,
+        axle_speed,
         path_curvature,
         road_curvature,
         lane_width,
         vehicle_width,
         params,
+        sideslip=sideslip,
         details=True,
     )
     spread = params.curvature_uncertainty
@@ -510,10 +519,11 @@ def uncertainty_paths(
         duration = min(tlc, horizon)
         t = np.linspace(0.0, duration, points)
         curvature = path_curvature + sign * spread
-        pose = circular_path(x, y, yaw, curvature, max(speed, 0.0) * t)
+        pose = circular_path(x, y, yaw + sideslip, curvature, axle_speed * t)
+        body_yaw = pose[:, 2] - sideslip
         offset = sign * 0.5 * vehicle_width
-        wheel_x = pose[:, 0] - offset * np.sin(pose[:, 2])
-        wheel_y = pose[:, 1] + offset * np.cos(pose[:, 2])
+        wheel_x = pose[:, 0] - offset * np.sin(body_yaw)
+        wheel_y = pose[:, 1] + offset * np.cos(body_yaw)
         height = np.full(points, z)
         result.append(
             UncertaintyPath(
@@ -608,6 +618,7 @@ def scene_frame(
         values["lane_width"],
         vehicle_width,
         params,
+        course_error=float(row["course_error"]) if "course_error" in row else None,
         horizon=horizon,
     )
     readout = {name: float(row[name]) for name in READOUT_COLUMNS if name in row}

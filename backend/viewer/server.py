@@ -638,6 +638,7 @@ class ViewerServer:
             yaw=heading + state.heading_error,
             lateral_offset=state.lateral_offset,
             heading_error=state.heading_error,
+            course_error=state.course_error,
             speed=state.speed,
             yaw_rate=state.yaw_rate,
             road_curvature=state.road_curvature,

@@ -50,6 +50,8 @@ def make_telemetry(
             "yaw": head,
             "lateral_offset": lat,
             "heading_error": head,
+            "course_error": head,  # no yaw rate, no sideslip
+            "lateral_velocity": 0.0,
             "speed": SPEED,
             "yaw_rate": 0.0,
             "road_curvature": 0.0,

@@ -45,7 +45,7 @@ def test_tlc_matches_straight_road_closed_form(telemetry_factory):
     # with the left front wheel at y + (w/2) cos a (straight road, straight path, Eq. 1 fixed).
     heading = 0.01
     frame = telemetry_factory(lateral_offset=lambda t: 0.2 * np.sin(0.1 * t), heading_error=heading)
-    row = trial_measures(frame, tlc_cap=50.0)
+    row = trial_measures(frame, tlc_cap=50.0, vehicle_width=1.8)
     window = frame[(frame.t >= 10.0) & (frame.t <= 150.0)]
     margin = 1.5 - window.lateral_offset - 0.9 * np.cos(heading)
     expected = np.minimum(margin / (SPEED * np.sin(heading)), 50.0)
@@ -56,8 +56,8 @@ def test_tlc_matches_straight_road_closed_form(telemetry_factory):
 
 def test_cap_applies_to_long_tlc(telemetry_factory):
     frame = telemetry_factory(heading_error=1e-4)  # TLC = 0.6 / (36.1 * 1e-4) = 166 s
-    assert trial_measures(frame, tlc_cap=20.0)["median_tlc"] == 20.0
-    assert trial_measures(frame, tlc_cap=500.0)["median_tlc"] == pytest.approx(
+    assert trial_measures(frame, tlc_cap=20.0, vehicle_width=1.8)["median_tlc"] == 20.0
+    assert trial_measures(frame, tlc_cap=500.0, vehicle_width=1.8)["median_tlc"] == pytest.approx(
         (0.6 - 0.9 * (np.cos(1e-4) - 1)) / (SPEED * np.sin(1e-4)), rel=1e-9
     )
 
@@ -119,6 +119,33 @@ def test_bad_settings(telemetry_factory, kwargs, message):
         trial_measures(telemetry_factory(duration=20.0), **kwargs)
 
 
+def test_files_without_course_are_read_and_marked_body_heading(
+    tmp_path, telemetry_factory, parquet_writer
+):
+    """A file from before `course_error` existed: read, TLC on the body heading, labelled."""
+    import pyarrow.parquet as pq
+
+    from backend.analysis.tables import tlc_basis_note
+
+    folder, trials = _study(tmp_path, telemetry_factory, parquet_writer, n=2)
+    old = folder / "P0_MAN.parquet"
+    table = pq.read_table(old).drop(["course_error", "lateral_velocity"])
+    pq.write_table(table.replace_schema_metadata(pq.read_schema(old).metadata), old)
+    assert "course_error" not in pq.read_schema(old).names
+    measures = measures_table(trials, telemetry_dir=folder, window=(10.0, 30.0), workers=1)
+    keys = measures["participant"] + measures["condition"]
+    basis = dict(zip(keys, measures["tlc_basis"], strict=True))
+    assert basis.pop("P0MAN") == "body_heading" and set(basis.values()) == {"course"}
+    assert tlc_basis_note(measures) == "MIXED course and body-heading TLC"
+    assert tlc_basis_note(measures[measures["condition"] != "MAN"]) is None
+    # No sideslip in this synthetic drive: both bases give the same numbers here.
+    row = measures[(measures.participant == "P0") & (measures.condition == "MAN")].iloc[0]
+    assert row["median_tlc"] == pytest.approx(
+        trial_measures(telemetry_factory(duration=40.0, heading_error=0.002),
+                       window=(10.0, 30.0), vehicle_width=1.8)["median_tlc"]
+    )  # fmt: skip
+
+
 def test_missing_column(telemetry_factory):
     with pytest.raises(ValueError, match="lacks the columns"):
         trial_measures(telemetry_factory(duration=20.0).drop(columns="yaw_rate"))
@@ -155,7 +182,9 @@ def test_measures_table_reads_parquet_and_caches(tmp_path, telemetry_factory, pa
     table = measures_table(trials, telemetry_dir=folder, window=(10.0, 30.0), workers=1)
     assert list(table.columns[:4]) == ["participant", "condition", "lane_width", "kind"]
     assert set(MEASURE_COLUMNS) <= set(table.columns) and "block" in table.columns
-    direct = trial_measures(pd.read_parquet(folder / "P1_REF.parquet"), window=(10.0, 30.0))
+    direct = trial_measures(
+        pd.read_parquet(folder / "P1_REF.parquet"), window=(10.0, 30.0), vehicle_width=1.8
+    )
     got = table[(table.participant == "P1") & (table.condition == "REF")].iloc[0]
     for name in PAPER_MEASURES:
         assert got[name] == pytest.approx(direct[name], rel=1e-12)

@@ -39,6 +39,8 @@ def weaving_trial(
             "yaw": yaw,
             "lateral_offset": lateral,
             "heading_error": heading_error,
+            "course_error": heading_error,  # the body points where the point moves
+            "lateral_velocity": np.zeros_like(t),
             "speed": np.full_like(t, speed),
             "yaw_rate": np.gradient(yaw, t),
             "road_curvature": road.curvature_at(s),
