@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from frames import law_inputs
+from frames import law_inputs, law_sideslip
 
 from backend.analysis import figures, measures, stats, tables
 from backend.cli import main as cli_main
@@ -55,10 +55,12 @@ def test_simulate_drives_each_law_with_its_parameters_at_the_protocol_speed(stud
         moving = frame[frame["speed"] > 1.0]
         state = law_inputs(moving, 3.0)
         gain = meta["drive"]["parameters"].get("gain", 0.3)
-        expected = guidance_torque(row.law, *state, tlc_params=TlcGuidanceParams(gain=gain))
+        expected = guidance_torque(
+            row.law, *state, tlc_params=TlcGuidanceParams(gain=gain), sideslip=law_sideslip(moving)
+        )
         np.testing.assert_allclose(moving["guidance_torque"], expected, rtol=1e-12, atol=1e-12)
         if row.condition == "TLC2":
-            plain = guidance_torque("tlc", *state)
+            plain = guidance_torque("tlc", *state, sideslip=law_sideslip(moving))
             np.testing.assert_allclose(expected, 2.0 * plain, rtol=1e-12, atol=1e-15)
             assert np.abs(expected).max() > 0.05
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from frames import law_inputs
+from frames import law_inputs, law_sideslip
 from server_harness import Api, Rig, Server
 from test_server_rig_integration import Tablet, drive, rig_ready, vdl_for, wait_for
 
@@ -88,8 +88,10 @@ def test_four_conditions_at_100_kmh_on_a_real_rig(tmp_path: Path) -> None:
             assert frame["speed"].max() < SPEED * 1.002
             moving = frame[frame["speed"] > 5.0]
             state = law_inputs(moving, 3.0)
-            doubled = guidance_torque("tlc", *state, tlc_params=TlcGuidanceParams(gain=0.6))
-            plain = guidance_torque("tlc", *state)
+            doubled = guidance_torque(
+                "tlc", *state, tlc_params=TlcGuidanceParams(gain=0.6), sideslip=law_sideslip(moving)
+            )
+            plain = guidance_torque("tlc", *state, sideslip=law_sideslip(moving))
             recorded = moving["guidance_torque"].to_numpy()
             # The row's torque answered a state a few steps earlier (and passed the rate
             # limit): near the law's on the row's own state, not equal to it. Rows without a

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from controller.drive import DriveSpec
 from controller.driver import DriverParams
 from controller.guidance import guidance_torque
 from controller.road import Road, RoadSpec, load_road
@@ -55,7 +56,7 @@ def test_steady_cornering_on_the_lane_centre_is_left_alone(radius):
         track = PARAMS.front_track
         tlc = time_to_lane_crossing(*state, track, sideslip=sideslip)
         assert tlc >= 20.0  # never (or beyond any cap)
-        for law in ("REF", "TLC"):
+        for law in ("ref", "tlc"):
             torque = guidance_torque(law, *state, track, sideslip=sideslip)
             assert abs(torque) < 0.01
         # The body heading instead of the course would see a crossing in a few seconds.
@@ -80,21 +81,23 @@ def test_noise_free_driver_without_band_holds_the_centre_of_a_curve():
     driver = DriverParams(motor_noise=0.0, tolerance=0.0, preferred_offset=0.0)
     for direction in ("left", "right"):
         specs = [
-            TrialSpec("P01", condition, 3.0, "test", seed=1, driver=driver)
-            for condition in ("MAN", "REF", "TLC")
+            TrialSpec("P01", DriveSpec(law=law, lane_width=3.0, kind="test", seed=1), driver=driver)
+            for law in ("man", "ref", "tlc")
         ]
         frames = simulate_batch(specs, _long_curve(direction), duration=60.0)
         for spec, frame in zip(specs, frames, strict=True):
             # Deep in the curve (from 20 s after its entry), at the cruise speed.
             steady = frame[frame["s"] > 400.0 + 20.0 * SPEED]
             assert len(steady) > 500 and (steady["speed"] > 0.999 * SPEED).all()
-            assert steady["lateral_offset"].abs().max() < 0.02, (direction, spec.condition)
+            assert steady["lateral_offset"].abs().max() < 0.02, (direction, spec.drive.law)
 
 
 @pytest.fixture(scope="module")
 def guided_drive():
     """A TLC-guided drive of the default driver on the short road (3 m)."""
-    spec = TrialSpec("P01", "TLC", 3.0, "test", seed=5)
+    spec = TrialSpec(
+        "P01", DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=5, road="test_short")
+    )
     return simulate_batch([spec], SHORT)[0]
 
 

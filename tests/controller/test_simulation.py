@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from frames import law_inputs
+from frames import law_inputs, law_sideslip
 
 from controller.drive import DriveSpec
 from controller.driver import DriverParams, draw_cohort
@@ -122,10 +122,11 @@ def test_drives_of_one_law_with_other_parameters_get_their_own_torque():
     frames = simulate_batch(specs, SHORT, duration=30.0)
     for spec, frame in zip(specs, frames, strict=True):
         moving = frame[frame["speed"] > 1.0]
-        state = law_inputs(moving, 3.0)
-        expected = guidance_torque("tlc", *state, tlc_params=spec.drive.tlc_params)
+        state, sideslip = law_inputs(moving, 3.0), law_sideslip(moving)
+        params = spec.drive.tlc_params
+        expected = guidance_torque("tlc", *state, tlc_params=params, sideslip=sideslip)
         np.testing.assert_allclose(moving["guidance_torque"], expected, rtol=1e-12, atol=1e-12)
-        plain = guidance_torque("tlc", *state)
+        plain = guidance_torque("tlc", *state, sideslip=sideslip)
         factor = 2.0 if spec.drive.parameters else 1.0
         np.testing.assert_allclose(expected, factor * plain, rtol=1e-12, atol=1e-15)
     assert not np.array_equal(frames[0]["lateral_offset"], frames[1]["lateral_offset"])
