@@ -16,7 +16,7 @@ import time
 
 import pytest
 import zenoh
-from server_harness import free_port
+from system_harness import free_port, wait_for
 
 from backend.core.config import ZenohSettings
 from controller.drive import DriveSpec
@@ -28,15 +28,6 @@ pytestmark = pytest.mark.timeout(300)
 STEERLAB = [sys.executable, "-c", "from backend.cli import main; main()"]
 RIG = "timingtest"
 SECONDS = 10.0
-
-
-def wait_for(predicate, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
@@ -79,7 +70,7 @@ def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
         with zenoh.open(make_config(settings)) as session:
             session.declare_subscriber(health_key(RIG, "*"), on_health)
             session.declare_subscriber(key(RIG, TRIAL_STATUS), on_status)
-            assert wait_for(lambda: {"sim", "controller"} <= set(health), 150), "nodes report"
+            wait_for(lambda: {"sim", "controller"} <= set(health), 150, "the nodes' health")
             before = health["controller"].values
             command = TrialCommand(
                 "start",
@@ -89,13 +80,10 @@ def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
                 duration=SECONDS,
             )
             session.put(key(RIG, TRIAL_COMMAND), command.to_bytes())
-            assert wait_for(lambda: finished() is not None, 4 * SECONDS + 30), "trial ends"
+            wait_for(lambda: finished() is not None, 4 * SECONDS + 30, "the end of the trial")
             assert finished().state == "finished"
-            ended = time.monotonic()
             # health reports from after the end (the last verdicts fall 50 ms after a state)
-            assert wait_for(lambda: health["sim"].t > 0 and time.monotonic() - ended > 2.5, 10), (
-                "health after the trial"
-            )
+            time.sleep(2.5)
             sim = health["sim"].values
             controller = health["controller"].values
     finally:
