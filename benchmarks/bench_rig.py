@@ -166,6 +166,8 @@ def state_bytes(seq: int, t: float) -> bytes:
         road_curvature=0.001,
         lane_width=3.0,
         steering_wheel_angle=0.05,
+        lateral_velocity=0.0,
+        course_error=0.005,
     ).to_bytes()
 
 

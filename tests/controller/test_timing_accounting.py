@@ -77,6 +77,8 @@ def test_controller_ticks_only_when_the_watchdog_could_trip():
         road_curvature=0.0,
         lane_width=3.0,
         steering_wheel_angle=0.0,
+        lateral_velocity=0.0,
+        course_error=0.0,
     )
     core.handle_state(state.to_bytes(), 1.0)
     assert core.next_tick(1.0) == 1.020  # states flow: sleep until it could trip
