@@ -1,21 +1,33 @@
 # A steerlab lab spread over several machines. One machine (the lab server) runs the zenoh
-# router and the backend; the simulator PC with the steering wheel runs the rig. To move
-# the rig there, run only that service on the simulator PC with ZENOH_ROUTER pointing at
-# the lab server:  ZENOH_ROUTER=tcp/192.168.1.10:7447 docker compose up rig
+# router and the backend; the simulator PC with the steering wheel runs the rig. The router
+# (`steerlab router`) requires TLS with a certificate of the lab's own CA and a password per
+# role, and lets each role publish only its own keys; it makes all of these on its first
+# start in the zenoh-credentials volume and prints how to copy the rig PC's share. To move
+# the rig to the simulator PC, copy those folders into its zenoh-credentials volume and run
+# only that service there, with ZENOH_ROUTER pointing at the lab server (and the router's
+# certificate naming that address: ZENOH_ROUTER_HOST=192.168.1.10 on the lab server):
+#   ZENOH_ROUTER=tls/192.168.1.10:7447 docker compose up rig
 # See README.md, "A lab of several machines".
 name: steerlab
 
 x-zenoh-client: &zenoh-client
   STEERLAB_ZENOH__MODE: client
-  STEERLAB_ZENOH__CONNECT: '["${ZENOH_ROUTER:-tcp/zenoh-router:7447}"]'
+  STEERLAB_ZENOH__CONNECT: '["${ZENOH_ROUTER:-tls/zenoh-router:7447}"]'
+  STEERLAB_ZENOH__CREDENTIALS_DIR: /credentials
   STEERLAB_RIG: ${STEERLAB_RIG:-rig1}
 
 services:
   zenoh-router:
-    image: eclipse/zenoh:1.10.2
+    build: .
+    image: steerlab:latest
+    command: ["router", "--listen", "tls/0.0.0.0:7447", "--tls-name", "zenoh-router", "--tls-name", "${ZENOH_ROUTER_HOST:-localhost}"]
     restart: unless-stopped
+    environment:
+      STEERLAB_ZENOH__CREDENTIALS_DIR: /credentials
     ports:
       - "7447:7447"
+    volumes:
+      - zenoh-credentials:/credentials
     healthcheck:
       test: ["CMD-SHELL", "cat /proc/net/tcp /proc/net/tcp6 | grep -qi ':1D17 '"]
       interval: 10s
@@ -42,6 +54,7 @@ services:
       - "8080:8080"
     volumes:
       - steerlab-data:/data
+      - zenoh-credentials:/credentials:ro
     healthcheck:
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=3)"]
       interval: 10s
@@ -63,6 +76,7 @@ services:
       STEERLAB_DATA_DIR: /data
     volumes:
       - rig-logs:/data
+      - zenoh-credentials:/credentials:ro
     # devices:
     #   - /dev/input/event5:/dev/input/event5   # the force-feedback wheel (evdev)
     healthcheck:
@@ -74,3 +88,4 @@ services:
 volumes:
   steerlab-data:
   rig-logs:
+  zenoh-credentials:

@@ -61,7 +61,7 @@ class RigLink:
     def open(self) -> RigLink:
         import zenoh
 
-        self._session = zenoh.open(make_config(self._settings))
+        self._session = zenoh.open(make_config(self._settings, node="server"))
         self._publisher = self._session.declare_publisher(key(self.rig, TRIAL_COMMAND))
         self._subscribers = [
             self._session.declare_subscriber(

@@ -18,6 +18,7 @@ explicitly set settings are applied on top of it.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
 from typing import TYPE_CHECKING, Any
@@ -46,6 +47,9 @@ keeps its link open stalls the put until zenoh closes that link (5 s)."""
 
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 """Where every other process listens by default (a free port, advertised by gossip)."""
+
+CLIENT_CONNECT_TIMEOUT_MS = 15_000
+"""How long a client keeps trying to reach its router before giving up [ms]."""
 
 # Key names under steerlab/{rig}/ (architecture.md).
 VEHICLE_STATE = "vehicle/state"
@@ -97,6 +101,33 @@ def _insert(config: zenoh.Config, path: str, value: Any) -> None:
     config.insert_json5(path, json.dumps(value))
 
 
+class InsecureNetworkError(ValueError):
+    """A process would accept connections from other machines without authentication."""
+
+
+def endpoint_is_loopback(endpoint: str) -> bool:
+    """Whether a zenoh endpoint (`tcp/127.0.0.1:7447`, `tls/[::1]:7447`, ...) stays on
+    this machine: a loopback address, `localhost`, or a unix socket."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol.startswith("unixsock") or protocol == "vsock":
+        return protocol.startswith("unixsock")
+    address = address.split("#", 1)[0].split("?", 1)[0]
+    host = address.rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name: assume another machine
+
+
+def _endpoints(config: zenoh.Config, path: str, mode: str) -> list[str]:
+    value = json.loads(config.get_json(path))
+    if isinstance(value, dict):
+        value = value.get(mode) or []
+    return list(value or [])
+
+
 def make_config(zenoh_settings: ZenohSettings, *, node: str | None = None) -> zenoh.Config:
     """Build the `zenoh.Config` for one process from `settings.zenoh`.
 
@@ -104,11 +135,18 @@ def make_config(zenoh_settings: ZenohSettings, *, node: str | None = None) -> ze
     ----------
     zenoh_settings:
         `backend.core.config.ZenohSettings` (mode, listen, connect, config_file,
-        multicast_scouting).
+        multicast_scouting, auth, credentials_dir, insecure).
     node:
-        The process's role for the default loopback network: "sim" and "controller" listen
-        on their `NODE_ENDPOINTS` port; anything else listens on a free loopback port.
-        Every process connects to the rig-node ports it does not own.
+        The process's role (`controller.rig_security.ROLES`, or "router"). For the default
+        loopback network, "sim" and "controller" listen on their `NODE_ENDPOINTS` port and
+        anything else on a free loopback port; every process connects to the rig-node
+        ports it does not own. With authentication on, the role is the zenoh user name.
+
+    A config file never weakens these defaults: multicast scouting stays as the settings
+    say (off), the listen endpoints stay loopback unless the file (or the settings) name
+    them, and authentication, TLS and the router's access rules are added on top. A process
+    that would listen on a non-loopback address without authentication raises
+    `InsecureNetworkError` unless `insecure` is set.
     """
     import zenoh
 
@@ -121,23 +159,26 @@ def make_config(zenoh_settings: ZenohSettings, *, node: str | None = None) -> ze
         config = zenoh.Config.from_file(str(path))
     else:
         config = zenoh.Config()
+    default_listen_value = zenoh.Config().get_json("listen/endpoints")
+    file_sets_listen = from_file and config.get_json("listen/endpoints") != default_listen_value
 
-    def wanted(name: str) -> bool:
-        return not from_file or name in fields_set
-
-    default_listen, default_connect = default_endpoints(node)
-    if wanted("mode"):
+    if not from_file or "mode" in fields_set:
         _insert(config, "mode", zenoh_settings.mode)
-    if wanted("multicast_scouting"):
-        _insert(config, "scouting/multicast/enabled", bool(zenoh_settings.multicast_scouting))
+    mode = json.loads(config.get_json("mode"))
+    _insert(config, "scouting/multicast/enabled", bool(zenoh_settings.multicast_scouting))
+    default_listen, default_connect = default_endpoints(node)
     if zenoh_settings.listen:
         _insert(config, "listen/endpoints", list(zenoh_settings.listen))
-    elif not from_file and zenoh_settings.mode != "client":
-        _insert(config, "listen/endpoints", default_listen)
+    elif not file_sets_listen:
+        _insert(config, "listen/endpoints", default_listen if mode != "client" else [])
     if zenoh_settings.connect:
         _insert(config, "connect/endpoints", list(zenoh_settings.connect))
     elif not from_file:
         _insert(config, "connect/endpoints", default_connect)
+    if mode == "client" and not from_file:
+        # Keep trying the router for a while (it may be starting, or busy) instead of
+        # failing at the first refused attempt.
+        _insert(config, "connect/timeout_ms", CLIENT_CONNECT_TIMEOUT_MS)
     if not from_file:
         # Gossip over the open links is what turns the star of default connections into a
         # full mesh of peers (see the module docstring); it never leaves those links.
@@ -146,7 +187,73 @@ def make_config(zenoh_settings: ZenohSettings, *, node: str | None = None) -> ze
         # queue holds 2 batches per priority. 16 (zenoh's maximum) ride out a 16 ms gap of
         # its one sending thread before a put has to wait (`RIG_CONGESTION_CONTROL`).
         _insert(config, "transport/link/tx/queue/size/real_time", REAL_TIME_QUEUE_BATCHES)
+    _secure(config, zenoh_settings, node, mode)
     return config
+
+
+def _secure(config: zenoh.Config, zenoh_settings: ZenohSettings, role: str | None, mode: str):
+    """Authentication, TLS and (for a router) the access rules, as the endpoints need."""
+    from controller import rig_security
+
+    listen = _endpoints(config, "listen/endpoints", mode)
+    connect = _endpoints(config, "connect/endpoints", mode)
+    tls = any(e.startswith("tls/") for e in [*listen, *connect])
+    exposed = [e for e in listen if not endpoint_is_loopback(e)]
+    remote = exposed or [e for e in connect if not endpoint_is_loopback(e)]
+    auth = zenoh_settings.auth if zenoh_settings.auth is not None else bool(remote or tls)
+    if exposed and not auth and not zenoh_settings.insecure:
+        raise InsecureNetworkError(
+            f"refusing to listen on {', '.join(exposed)} without authentication: anyone on "
+            "that network could command the rig and read participant codes. Leave "
+            "STEERLAB_ZENOH__AUTH unset (authentication is on for such addresses) or set it "
+            "to true, or pass --insecure if this network really is closed."
+        )
+    if not auth and not tls:
+        return
+    directory = zenoh_settings.credentials_dir
+    if directory is None:
+        raise rig_security.CredentialsError("authentication needs a credentials_dir")
+    if role not in (*rig_security.ROLES, rig_security.ROUTER):
+        raise rig_security.CredentialsError(
+            f"authentication needs the process's role, one of {rig_security.ROLES}"
+        )
+    files = rig_security.role_files(directory, role)
+    accepts = mode == "router" or (mode == "peer" and listen)
+    if auth:
+        if role != rig_security.ROUTER:
+            _insert(config, "transport/auth/usrpwd/user", role)
+            _insert(
+                config,
+                "transport/auth/usrpwd/password",
+                rig_security.read_password(directory, role),
+            )
+        dictionary = rig_security.role_files(directory, rig_security.ROUTER).dictionary
+        if accepts:
+            if not dictionary.is_file():
+                raise rig_security.CredentialsError(
+                    f"a {mode} that accepts connections with authentication needs the lab's "
+                    f"password list {dictionary} (made by `steerlab router`)"
+                )
+            _insert(config, "transport/auth/usrpwd/dictionary_file", str(dictionary))
+        if mode == "router":
+            _insert(config, "access_control", rig_security.access_control())
+    if tls:
+        for path in (files.ca, files.certificate, files.private_key):
+            if not path.is_file():
+                raise rig_security.CredentialsError(
+                    f"TLS needs {path}: start `steerlab router` on the lab server once and "
+                    "copy the folders it names to this machine"
+                )
+        tls_config = {
+            "root_ca_certificate": str(files.ca),
+            "listen_private_key": str(files.private_key),
+            "listen_certificate": str(files.certificate),
+            "connect_private_key": str(files.private_key),
+            "connect_certificate": str(files.certificate),
+            "enable_mtls": True,
+        }
+        for name, value in tls_config.items():
+            _insert(config, f"transport/link/tls/{name}", value)
 
 
 def open_session(zenoh_settings: ZenohSettings, *, node: str | None = None) -> zenoh.Session:

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _substitute(text: str) -> str:
     """Compose's ${VAR:-default} / ${VAR:?message} with no VAR set."""
     text = re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", text)
-    return re.sub(r"\$\{[A-Z_]+:\?[^}]*\}", "secret", text)
+    return re.sub(r"\$\{[A-Z_]+:\?[^}]*\}", "a-long-enough-secret", text)
 
 
 @pytest.fixture(scope="module")
@@ -32,13 +32,16 @@ def test_services_ports_and_volumes(compose):
     services = compose["services"]
     assert set(services) == {"zenoh-router", "backend", "rig"}
     router = services["zenoh-router"]
-    assert router["image"].startswith("eclipse/zenoh")
+    assert router["command"][:3] == ["router", "--listen", "tls/0.0.0.0:7447"]  # TLS + auth
     assert "7447:7447" in router["ports"]
+    for name in ("zenoh-router", "backend", "rig"):  # one lab CA and password set
+        assert any(v.startswith("zenoh-credentials:") for v in services[name]["volumes"])
     assert {"8000:8000", "8080:8080"} <= set(services["backend"]["ports"])
     assert any(v.endswith(":/data") for v in services["backend"]["volumes"])
     assert set(compose["volumes"]) >= {"steerlab-data"}
-    for name in ("backend", "rig"):
+    for name in ("zenoh-router", "backend", "rig"):
         assert services[name]["build"] == "."
+    for name in ("backend", "rig"):
         assert "healthcheck" in services[name]
         assert services[name]["depends_on"]["zenoh-router"]["condition"] == "service_healthy"
     assert "healthcheck" in router
@@ -65,7 +68,8 @@ def test_environment_is_understood_by_the_settings(compose, monkeypatch):
             monkeypatch.setenv(key, str(value))
         settings = Settings()
         assert settings.zenoh.mode == "client"
-        assert settings.zenoh.connect == ["tcp/zenoh-router:7447"]
+        assert settings.zenoh.connect == ["tls/zenoh-router:7447"]
+        assert settings.zenoh.credentials_dir == Path("/credentials")
         assert settings.data_dir == Path("/data")
 
 

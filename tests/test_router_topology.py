@@ -1,6 +1,8 @@
 """The multi-PC topology of docker-compose.yml on one machine: a zenoh router as its own
 process (`steerlab router`), and the sim node, the controller node and this test in client
-mode connecting only to it. A shortened TLC trial must run through the router."""
+mode connecting only to it. A shortened TLC trial must run through the router, over plain
+TCP and over mutual TLS with user/password authentication and the access rules (where this
+test, in the server's role, may not listen to torques: the sim's health counts them)."""
 
 from __future__ import annotations
 
@@ -31,7 +33,6 @@ pytestmark = pytest.mark.timeout(120)
 
 ROOT = Path(__file__).resolve().parents[1]
 STEERLAB = Path(sys.executable).with_name("steerlab")
-ROUTER = "tcp/127.0.0.1:17747"
 RIG = "routed"
 
 
@@ -49,10 +50,14 @@ def _port_open(port):
         return probe.connect_ex(("127.0.0.1", port)) == 0
 
 
-def test_nodes_in_client_mode_talk_through_a_router():
+@pytest.mark.parametrize("protocol", ["tcp", "tls"])
+def test_nodes_in_client_mode_talk_through_a_router(protocol):
+    port = 17747 if protocol == "tcp" else 17748
+    ROUTER = f"{protocol}/127.0.0.1:{port}"
+    secure = protocol == "tls"  # TLS turns authentication (and so the access rules) on
     env = {**os.environ, "STEERLAB_ZENOH__MODE": "client"}
     router = subprocess.Popen([str(STEERLAB), "router", "--listen", ROUTER], cwd=ROOT)
-    assert _wait_for(lambda: _port_open(17747), 30), "the router listens"
+    assert _wait_for(lambda: _port_open(port), 30), "the router listens"
     nodes = [
         subprocess.Popen(
             [str(STEERLAB), name, "--rig", RIG, "--connect", ROUTER, "--log-level", "WARNING"],
@@ -74,13 +79,19 @@ def test_nodes_in_client_mode_talk_through_a_router():
         with lock:
             statuses.append(TrialStatus.from_bytes(sample.payload))
 
+    sim_health: dict = {}
+
     def on_health(sample):
         with lock:
-            health.add(Health.from_bytes(sample.payload).node)
+            message = Health.from_bytes(sample.payload)
+            health.add(message.node)
+            if message.node == "sim":
+                sim_health.update(message.values)
 
     try:
-        settings = ZenohSettings(mode="client", connect=[ROUTER])
-        with zenoh.open(make_config(settings)) as session:
+        credentials = Path(os.environ["STEERLAB_DATA_DIR"]) / "zenoh"
+        settings = ZenohSettings(mode="client", connect=[ROUTER], credentials_dir=credentials)
+        with zenoh.open(make_config(settings, node="server")) as session:
             session.declare_subscriber(key(RIG, GUIDANCE_TORQUE), on_torque)
             session.declare_subscriber(key(RIG, TRIAL_STATUS), on_status)
             session.declare_subscriber(health_key(RIG, "*"), on_health)
@@ -99,10 +110,16 @@ def test_nodes_in_client_mode_talk_through_a_router():
                     return any(s.trial_id == "routed-1" and s.state == "finished" for s in statuses)
 
             assert _wait_for(finished, 30)
+            assert _wait_for(lambda: sim_health.get("fresh_torque_steps", 0) > 500, 5)
         with lock:
             tlc_torques = [c.torque for c in torques if c.law == "tlc"]
-        assert len(tlc_torques) > 500  # ~1 kHz for 1.5 s, through the router
-        assert any(abs(t) > 1e-3 for t in tlc_torques)
+        # ~1 kHz for 1.5 s, through the router (the sim answered by the controller)
+        assert sim_health["fresh_torque_steps"] > 500
+        if secure:
+            assert tlc_torques == []  # the server's role may not listen to torques
+        else:
+            assert len(tlc_torques) > 500
+            assert any(abs(t) > 1e-3 for t in tlc_torques)
     finally:
         for process in [*nodes, router]:
             process.terminate()

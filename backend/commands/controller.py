@@ -12,6 +12,7 @@ from backend.commands.sim import (
     rig_settings,
     setup_logging,
     torque_limits,
+    zenoh_config,
 )
 from controller.vocabulary import LAWS
 
@@ -114,7 +115,6 @@ def run(args: argparse.Namespace) -> int:
     from controller.controller_node import ControllerOptions, main
     from controller.health import set_realtime_priority
     from controller.motors import make_motor
-    from controller.zenoh_session import make_config
 
     setup_logging(args)
     settings = rig_settings(args)
@@ -157,5 +157,5 @@ def run(args: argparse.Namespace) -> int:
             logging.getLogger("steerlab.controller").error("cannot open the wheel: %s", error)
             return 2
     set_realtime_priority(args.realtime_priority, logging.getLogger("steerlab.controller"))
-    config = make_config(settings.zenoh, node="controller")
+    config = zenoh_config(settings.zenoh, "controller")
     return main(config, settings.rig, motor=motor, options=options)

@@ -65,9 +65,9 @@ def run(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from backend.commands.sim import rig_settings
+    from backend.commands.sim import rig_settings, zenoh_config
     from controller.messages import Health, MessageError
-    from controller.zenoh_session import health_key, make_config
+    from controller.zenoh_session import health_key
 
     settings = rig_settings(args)
     required = {name.strip() for name in args.nodes.split(",") if name.strip()}
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         if required <= set(seen):
             all_seen.set()
 
-    with zenoh.open(make_config(settings.zenoh)) as session:
+    with zenoh.open(zenoh_config(settings.zenoh, "supervisor")) as session:
         session.declare_subscriber(health_key(settings.rig, "*"), on_health)
         all_seen.wait(args.timeout)
         time.sleep(0)  # let a callback in flight finish before we read `seen`

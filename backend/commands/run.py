@@ -34,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-demo", action="store_true", help="do not prepare the demo study on first start"
     )
+    parser.add_argument(
+        "--router",
+        metavar="ENDPOINT",
+        help="also run the lab's zenoh router on ENDPOINT (e.g. tls/127.0.0.1:7447) and "
+        "connect every service to it as an authenticated client, under the access rules",
+    )
 
 
 def parse_services(text: str) -> list[str]:
@@ -61,6 +67,8 @@ def first_login_password(data_dir) -> tuple[str, bool]:
 
 
 def build_services(args: argparse.Namespace, settings, password: str | None):
+    import json
+
     from backend.supervisor import ServiceSpec, steerlab_command
 
     rig_options = ["--rig", settings.rig]
@@ -69,6 +77,8 @@ def build_services(args: argparse.Namespace, settings, password: str | None):
     host = args.host or settings.host
     port = args.port or settings.port
     specs = []
+    if args.router:
+        specs.append(ServiceSpec("router", steerlab_command("router", "--listen", args.router)))
     for name in parse_services(args.services):
         if name == "backend":
             env = {"STEERLAB_ADMIN_PASSWORD": password} if password else {}
@@ -95,6 +105,18 @@ def build_services(args: argparse.Namespace, settings, password: str | None):
         else:
             argv = steerlab_command("controller", "--motor", args.motor, *rig_options)
             specs.append(ServiceSpec("controller", argv))
+    if args.router:  # everyone a client of the router, authenticated (loopback too)
+        network = {
+            "STEERLAB_ZENOH__MODE": "client",
+            "STEERLAB_ZENOH__CONNECT": json.dumps([args.router]),
+            "STEERLAB_ZENOH__AUTH": "true",
+        }
+        specs = [
+            ServiceSpec(spec.name, spec.argv, {**spec.env, **network})
+            if spec.name != "router"
+            else ServiceSpec(spec.name, spec.argv, {"STEERLAB_ZENOH__AUTH": "true"})
+            for spec in specs
+        ]
     return specs
 
 
@@ -103,13 +125,21 @@ def run(args: argparse.Namespace) -> int:
     import threading
     import time
 
-    from backend.commands.sim import rig_settings
+    from backend.commands.sim import rig_settings, zenoh_config
     from backend.core.setting_checks import run_setting_problems
     from backend.supervisor import Supervisor
     from controller.messages import Health
-    from controller.zenoh_session import health_key, make_config
+    from controller.zenoh_session import health_key
 
     settings = rig_settings(args)
+    if args.router:
+        from controller.rig_security import ensure_credentials
+
+        ensure_credentials(settings.zenoh.credentials_dir)
+        behind_router = {"mode": "client", "connect": [args.router], "listen": [], "auth": True}
+        settings = settings.model_copy(
+            update={"zenoh": settings.zenoh.model_copy(update=behind_router)}
+        )
     services = parse_services(args.services)
     problems = run_setting_problems(settings, port=args.port or settings.port, services=services)
     if problems:  # before any service starts: nothing would come up right
@@ -143,36 +173,50 @@ def run(args: argparse.Namespace) -> int:
     import zenoh
 
     started = time.monotonic()
-    with zenoh.open(make_config(settings.zenoh)) as session:
-        publisher = session.declare_publisher(health_key(settings.rig, "supervisor"))
-        lock = threading.Lock()
+    config = zenoh_config(settings.zenoh, "supervisor")
+    publishers: list = []
+    lock = threading.Lock()
 
-        def publish(snapshot: dict) -> None:
-            values: dict = {}
-            for name, status in snapshot["services"].items():
-                values[f"{name}_running"] = status["running"]
-                values[f"{name}_restarts"] = status["restarts"]
-                values[f"{name}_last_exit_code"] = status["last_exit_code"]
-                values[f"{name}_gave_up"] = status["gave_up"]
-            if snapshot["events"]:
-                last = snapshot["events"][-1]
-                values["last_event"] = f"{last['service']} {last['event']}"
-            message = Health("supervisor", time.monotonic() - started, values)
-            with lock:
+    def publish(snapshot: dict) -> None:
+        values: dict = {}
+        for name, status in snapshot["services"].items():
+            values[f"{name}_running"] = status["running"]
+            values[f"{name}_restarts"] = status["restarts"]
+            values[f"{name}_last_exit_code"] = status["last_exit_code"]
+            values[f"{name}_gave_up"] = status["gave_up"]
+        if snapshot["events"]:
+            last = snapshot["events"][-1]
+            values["last_event"] = f"{last['service']} {last['event']}"
+        message = Health("supervisor", time.monotonic() - started, values)
+        with lock:
+            for publisher in publishers:
                 publisher.put(message.to_bytes())
 
-        supervisor = Supervisor(build_services(args, settings, password), on_change=publish)
-        stop_heartbeat = threading.Event()
+    supervisor = Supervisor(build_services(args, settings, password), on_change=publish)
+    stop_heartbeat = threading.Event()
 
-        def heartbeat() -> None:
+    def heartbeat() -> None:
+        session = None
+        while session is None:  # behind a router: once the supervised router is up
+            try:
+                session = zenoh.open(config)
+            except zenoh.ZError:
+                if stop_heartbeat.wait(0.5):
+                    return
+        with session:
+            publisher = session.declare_publisher(health_key(settings.rig, "supervisor"))
+            with lock:
+                publishers.append(publisher)
             while not stop_heartbeat.wait(1.0):
                 publish(supervisor.snapshot())
+            with lock:
+                publishers.clear()
 
-        thread = threading.Thread(target=heartbeat, name="supervisor-health", daemon=True)
-        thread.start()
-        try:
-            supervisor.run()
-        finally:
-            stop_heartbeat.set()
-            thread.join(2.0)
+    thread = threading.Thread(target=heartbeat, name="supervisor-health", daemon=True)
+    thread.start()
+    try:
+        supervisor.run()
+    finally:
+        stop_heartbeat.set()
+        thread.join(2.0)
     return 0

@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def settings_from_args(args: argparse.Namespace):
     """The settings object with the command-line overrides applied."""
+    import os
     from pathlib import Path
 
     from backend.core.config import get_settings
@@ -58,6 +59,8 @@ def settings_from_args(args: argparse.Namespace):
         zenoh_update["listen"] = list(args.listen)
     if args.connect:
         zenoh_update["connect"] = list(args.connect)
+    if args.data_dir is not None and "STEERLAB_ZENOH__CREDENTIALS_DIR" not in os.environ:
+        zenoh_update["credentials_dir"] = Path(args.data_dir) / "zenoh"
     if zenoh_update:
         update["zenoh"] = settings.zenoh.model_copy(update=zenoh_update)
     if args.no_rig:

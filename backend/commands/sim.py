@@ -27,6 +27,11 @@ def add_rig_arguments(parser: argparse.ArgumentParser) -> None:
         help="zenoh endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable)",
     )
     parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="allow listening on a non-loopback address without zenoh authentication",
+    )
+    parser.add_argument(
         "--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"]
     )
 
@@ -41,10 +46,24 @@ def rig_settings(args: argparse.Namespace):
         zenoh_update["listen"] = list(args.listen)
     if args.connect:
         zenoh_update["connect"] = list(args.connect)
+    if getattr(args, "insecure", False):
+        zenoh_update["insecure"] = True
     update = {"zenoh": settings.zenoh.model_copy(update=zenoh_update)} if zenoh_update else {}
     if args.rig:
         update["rig"] = args.rig
     return settings.model_copy(update=update) if update else settings
+
+
+def zenoh_config(zenoh_settings, node: str):
+    """`make_config` for a command: a refused or unconfigured network ends the command with
+    the reason (no traceback)."""
+    from controller.rig_security import CredentialsError
+    from controller.zenoh_session import InsecureNetworkError, make_config
+
+    try:
+        return make_config(zenoh_settings, node=node)
+    except (InsecureNetworkError, CredentialsError) as error:
+        raise SystemExit(f"steerlab: the {node} cannot join the rig network: {error}") from None
 
 
 def setup_logging(args: argparse.Namespace) -> None:
@@ -126,7 +145,6 @@ def run(args: argparse.Namespace) -> int:
 
     from controller.health import set_realtime_priority
     from controller.sim_node import SimOptions, main
-    from controller.zenoh_session import make_config
 
     setup_logging(args)
     settings = rig_settings(args)
@@ -141,5 +159,5 @@ def run(args: argparse.Namespace) -> int:
         lsl=args.lsl or settings.lsl,
     )
     set_realtime_priority(args.realtime_priority, logging.getLogger("steerlab.sim"))
-    config = make_config(settings.zenoh, node="sim")
+    config = zenoh_config(settings.zenoh, "sim")
     return main(config, settings.rig, options=options)

@@ -11,7 +11,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -28,6 +28,13 @@ class ZenohSettings(BaseModel):
     """A zenoh JSON5 config file; the options above are applied on top of it."""
     multicast_scouting: bool = False
     """Off by default so a lab's rigs never discover each other by accident."""
+    auth: bool | None = None
+    """Zenoh user/password authentication: None = on whenever this process listens on or
+    connects to an address other than loopback (or uses TLS); true = on loopback too."""
+    credentials_dir: Path | None = None
+    """The lab's zenoh credentials and certificates; None = `<data_dir>/zenoh`."""
+    insecure: bool = False
+    """Allow listening on a non-loopback address without authentication (never needed)."""
 
 
 class ServerSettings(BaseModel):
@@ -133,6 +140,12 @@ class Settings(BaseSettings):
         if value and len(value) < MIN_PASSWORD_LENGTH:
             raise ValueError(f"must have at least {MIN_PASSWORD_LENGTH} characters")
         return value
+
+    @model_validator(mode="after")
+    def _credentials_under_the_data_dir(self) -> Settings:
+        if self.zenoh.credentials_dir is None:
+            self.zenoh = self.zenoh.model_copy(update={"credentials_dir": self.data_dir / "zenoh"})
+        return self
 
     @property
     def resolved_database_url(self) -> str:

@@ -542,7 +542,7 @@ class ViewerServer:
         )
 
         settings = self.options.zenoh if self.options.zenoh is not None else ZenohSettings()
-        self._session = open_session(settings)
+        self._session = open_session(settings, node="viewer")
         rig = self.options.rig
         self._session.declare_subscriber(key(rig, TELEMETRY), self._on_telemetry)
         # States come at 1 kHz: zenoh keeps only the newest of each subscriber in a ring

@@ -42,7 +42,8 @@ def test_default_config_is_loopback_peer_without_multicast():
 
 
 def test_explicit_endpoints_replace_defaults():
-    settings = ZenohSettings(mode="client", connect=["tcp/10.0.0.2:7447"])
+    # (a remote router turns authentication on by itself: off here, there are no credentials)
+    settings = ZenohSettings(mode="client", connect=["tcp/10.0.0.2:7447"], auth=False)
     config = make_config(settings, node="sim")
     assert json.loads(config.get_json("mode")) == "client"
     assert endpoints(config, "connect/endpoints") == ["tcp/10.0.0.2:7447"]
@@ -54,10 +55,10 @@ def test_explicit_endpoints_replace_defaults():
 def test_config_file_is_the_base(tmp_path):
     path = tmp_path / "zenoh.json5"
     path.write_text('{ mode: "client", connect: { endpoints: ["tcp/10.1.1.1:7447"] } }')
-    config = make_config(ZenohSettings(config_file=path))
+    config = make_config(ZenohSettings(config_file=path, auth=False))
     assert json.loads(config.get_json("mode")) == "client"
     assert endpoints(config, "connect/endpoints") == ["tcp/10.1.1.1:7447"]
-    config = make_config(ZenohSettings(config_file=path, connect=["tcp/10.2.2.2:7447"]))
+    config = make_config(ZenohSettings(config_file=path, connect=["tcp/10.2.2.2:7447"], auth=False))
     assert endpoints(config, "connect/endpoints") == ["tcp/10.2.2.2:7447"]
     with pytest.raises(ValueError, match="does not exist"):
         make_config(ZenohSettings(config_file=tmp_path / "missing.json5"))

@@ -1,0 +1,360 @@
+"""Who may say what on the rig network: the roles, the one access table, credentials, the lab CA.
+
+Every process on the rig network has a role (`ROLES`): the experiment server, the two rig
+nodes, the 3D view, and the supervisor of `steerlab run` (also `steerlab rig-health`).
+`ACCESS` is the single table of which role publishes and which subscribes each key under
+`steerlab/{rig}/`; `access_control()` turns it into zenoh's `access_control` rules, which the
+router enforces on every message it is asked to take in or pass on (default deny): only
+the server publishes `trial/command`, only the controller `guidance/torque` and
+`wheel/state`, only the sim `vehicle/state`, `telemetry` and `trial/status`, and the viewer
+only subscribes. Zenoh can only tell a remote's user name on a link the remote opened (the
+user/password handshake authenticates the opener), which is why the rules live in the router
+that everybody connects to, and why a secured lab is always a router with clients.
+
+The credentials live in one folder (`<data_dir>/zenoh`, mode 0700), one subfolder per role
+plus `router/` and the lab CA's `ca/`:
+
+    <role>/password        the role's zenoh password (0600)
+    <role>/cert.pem        its TLS certificate (CN = role), signed by the lab CA
+    <role>/key.pem         its private key (0600)
+    <role>/ca.pem          the lab CA certificate, to verify the others
+    router/passwords       user:password of every role: the router's dictionary (0600)
+    ca/ca.key              the lab CA's key: never leaves the lab server (0600)
+
+`ensure_credentials()` makes what is missing on the first start of `steerlab router` (or of
+`steerlab run` on the lab server) and never replaces what exists; a rig PC gets a copy of
+its roles' subfolders (`copy_instructions()`).
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import os
+import secrets
+import socket
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from controller.zenoh_session import (
+    GUIDANCE_TORQUE,
+    HEALTH_PREFIX,
+    TELEMETRY,
+    TRIAL_COMMAND,
+    TRIAL_STATUS,
+    VEHICLE_STATE,
+    WHEEL_STATE,
+)
+
+ROLES = ("server", "sim", "controller", "viewer", "supervisor")
+"""The roles a process can take on the rig network (its zenoh user name)."""
+
+ROUTER = "router"
+"""The router's own credentials folder (its TLS certificate and the password dictionary)."""
+
+RIG_PC_ROLES = ("sim", "controller", "supervisor")
+"""What the rig PC runs (`steerlab run --services sim,controller`)."""
+
+
+@dataclass(frozen=True)
+class Access:
+    """Who publishes and who subscribes one key name under `steerlab/{rig}/`."""
+
+    name: str
+    publishers: tuple[str, ...]
+    subscribers: tuple[str, ...]
+
+
+ACCESS: tuple[Access, ...] = (
+    Access(TRIAL_COMMAND, ("server",), ("sim", "controller")),
+    Access(VEHICLE_STATE, ("sim",), ("controller", "viewer")),
+    Access(GUIDANCE_TORQUE, ("controller",), ("sim",)),
+    Access(WHEEL_STATE, ("controller",), ("sim",)),
+    Access(TELEMETRY, ("sim",), ("server", "viewer")),
+    Access(TRIAL_STATUS, ("sim",), ("server", "viewer")),
+    Access(f"{HEALTH_PREFIX}/sim", ("sim",), ROLES),
+    Access(f"{HEALTH_PREFIX}/controller", ("controller",), ROLES),
+    Access(f"{HEALTH_PREFIX}/supervisor", ("supervisor",), ROLES),
+    Access(f"{HEALTH_PREFIX}/*", (), ROLES),
+)
+"""The access table: the only place that says which role may publish or subscribe what."""
+
+
+def _key_expr(name: str) -> str:
+    return f"steerlab/*/{name}"
+
+
+def _includes(pattern: str, name: str) -> bool:
+    """Whether the key name `pattern` (chunks may be `*`) includes the key name `name`."""
+    chunks, names = pattern.split("/"), name.split("/")
+    if len(chunks) != len(names):
+        return False
+    return all(c in ("*", n) for c, n in zip(chunks, names, strict=True))
+
+
+def access_control() -> dict[str, Any]:
+    """The zenoh `access_control` section generated from `ACCESS` (for the router).
+
+    Per key: its publishers may put it in (ingress put) and are told who subscribes
+    (egress declare_subscriber); its subscribers may subscribe (ingress declare_subscriber)
+    and are sent it (egress put). Everything else is denied.
+    """
+    rules: list[dict[str, Any]] = []
+    grants: dict[str, list[str]] = {role: [] for role in ROLES}
+    for row in ACCESS:
+        # A publisher is told of subscriptions to its key and to patterns that include it
+        # (`health/*`), else it would not send to them.
+        patterns = [other.name for other in ACCESS if _includes(other.name, row.name)]
+        for verb, flow, message, roles, names in (
+            ("publish", "ingress", "put", row.publishers, [row.name]),
+            ("announce", "egress", "declare_subscriber", row.publishers, patterns),
+            ("subscribe", "ingress", "declare_subscriber", row.subscribers, [row.name]),
+            ("deliver", "egress", "put", row.subscribers, [row.name]),
+        ):
+            if not roles:
+                continue
+            rule_id = f"{verb} {row.name}"
+            rules.append(
+                {
+                    "id": rule_id,
+                    "permission": "allow",
+                    "flows": [flow],
+                    "messages": [message],
+                    "key_exprs": [_key_expr(name) for name in names],
+                }
+            )
+            for role in roles:
+                grants[role].append(rule_id)
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": [{"id": role, "usernames": [role]} for role in ROLES],
+        "policies": [
+            {"id": f"{role} policy", "rules": grants[role], "subjects": [role]} for role in ROLES
+        ],
+    }
+
+
+def may_publish(role: str, name: str) -> bool:
+    """Whether `ACCESS` lets `role` publish the key name `name`."""
+    return any(row.name == name and role in row.publishers for row in ACCESS)
+
+
+def may_subscribe(role: str, name: str) -> bool:
+    """Whether `ACCESS` lets `role` subscribe to the key name `name`."""
+    return any(row.name == name and role in row.subscribers for row in ACCESS)
+
+
+# -- credentials --------------------------------------------------------------------------
+
+
+class CredentialsError(ValueError):
+    """Credentials that should be there are not (or are not private)."""
+
+
+@dataclass(frozen=True)
+class RoleFiles:
+    """The files of one role's credentials folder."""
+
+    folder: Path
+
+    @property
+    def password(self) -> Path:
+        return self.folder / "password"
+
+    @property
+    def certificate(self) -> Path:
+        return self.folder / "cert.pem"
+
+    @property
+    def private_key(self) -> Path:
+        return self.folder / "key.pem"
+
+    @property
+    def ca(self) -> Path:
+        return self.folder / "ca.pem"
+
+    @property
+    def dictionary(self) -> Path:
+        return self.folder / "passwords"
+
+
+def role_files(directory: Path, role: str) -> RoleFiles:
+    if role not in (*ROLES, ROUTER):
+        raise ValueError(f"unknown role {role!r}; roles are {', '.join((*ROLES, ROUTER))}")
+    return RoleFiles(Path(directory) / role)
+
+
+def read_password(directory: Path, role: str) -> str:
+    """The role's zenoh password; `CredentialsError` (saying where to get it) if missing."""
+    path = role_files(directory, role).password
+    if not path.is_file():
+        raise CredentialsError(
+            f"no zenoh credentials for the {role} role in {directory}: start `steerlab router` "
+            "(or `steerlab run`) on the lab server once, then copy the folders it names to "
+            "this machine"
+        )
+    if path.stat().st_mode & 0o077:
+        raise CredentialsError(f"{path} is readable by others; chmod 600 it")
+    return path.read_text().strip()
+
+
+def _write_private(path: Path, data: bytes) -> None:
+    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(descriptor, "wb") as handle:
+        handle.write(data)
+
+
+def _private_folder(path: Path) -> None:
+    path.mkdir(parents=True, exist_ok=True)
+    path.chmod(0o700)
+
+
+def ensure_credentials(directory: Path, router_names: list[str] | tuple[str, ...] = ()) -> bool:
+    """Create the lab CA, every role's password, key and certificate, and the router's
+    dictionary and certificate, where missing (never replacing one); returns whether
+    anything was created. `router_names` are extra DNS names or IPs of the router's
+    certificate (besides localhost, the loopback addresses and this host's names)."""
+    directory = Path(directory)
+    _private_folder(directory)
+    created = False
+    ca_folder = directory / "ca"
+    _private_folder(ca_folder)
+    ca_cert_path, ca_key_path = ca_folder / "ca.pem", ca_folder / "ca.key"
+    if not ca_cert_path.is_file() or not ca_key_path.is_file():
+        ca_cert, ca_key = _make_ca()
+        _write_private(ca_key_path, ca_key)
+        ca_cert_path.write_bytes(ca_cert)
+        created = True
+    ca_pem = ca_cert_path.read_bytes()
+    for role in (*ROLES, ROUTER):
+        files = role_files(directory, role)
+        _private_folder(files.folder)
+        if role != ROUTER and not files.password.is_file():
+            _write_private(files.password, (secrets.token_urlsafe(24) + "\n").encode())
+            created = True
+        if not files.ca.is_file() or files.ca.read_bytes() != ca_pem:
+            files.ca.unlink(missing_ok=True)
+            files.ca.write_bytes(ca_pem)
+        if not files.certificate.is_file() or not files.private_key.is_file():
+            names = _router_names(router_names) if role == ROUTER else [role]
+            cert, key = _make_certificate(role, names, ca_pem, ca_key_path.read_bytes())
+            files.private_key.unlink(missing_ok=True)
+            _write_private(files.private_key, key)
+            files.certificate.write_bytes(cert)
+            created = True
+    dictionary = role_files(directory, ROUTER).dictionary
+    lines = "".join(f"{role}:{read_password(directory, role)}\n" for role in ROLES)
+    if not dictionary.is_file() or dictionary.read_text() != lines:
+        dictionary.unlink(missing_ok=True)
+        _write_private(dictionary, lines.encode())
+    return created
+
+
+def copy_instructions(directory: Path) -> str:
+    """How to give the rig PC its credentials (printed by `steerlab router`)."""
+    folders = " ".join(str(Path(directory) / role) for role in RIG_PC_ROLES)
+    return (
+        f"copy the rig PC's zenoh credentials to the same place on the rig PC:\n"
+        f"    ssh RIG-PC mkdir -p -m 700 {directory}\n"
+        f"    scp -rp {folders} RIG-PC:{directory}/\n"
+        f"(never copy {Path(directory) / 'ca'} or {Path(directory) / ROUTER}: they stay here)"
+    )
+
+
+def _router_names(extra: list[str] | tuple[str, ...]) -> list[str]:
+    names = ["localhost", "127.0.0.1", "::1", socket.gethostname(), socket.getfqdn(), *extra]
+    return list(dict.fromkeys(name for name in names if name))
+
+
+def _make_ca() -> tuple[bytes, bytes]:
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    key = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "steerlab lab CA")])
+    now = datetime.datetime.now(datetime.UTC)
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=3650))
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=False,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                key_cert_sign=True,
+                crl_sign=True,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
+        .sign(key, hashes.SHA256())
+    )
+    key_pem = key.private_bytes(
+        serialization.Encoding.PEM,
+        serialization.PrivateFormat.PKCS8,
+        serialization.NoEncryption(),
+    )
+    return cert.public_bytes(serialization.Encoding.PEM), key_pem
+
+
+def _make_certificate(
+    common_name: str, names: list[str], ca_pem: bytes, ca_key_pem: bytes
+) -> tuple[bytes, bytes]:
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+    ca_cert = x509.load_pem_x509_certificate(ca_pem)
+    ca_key = serialization.load_pem_private_key(ca_key_pem, password=None)
+    key = ec.generate_private_key(ec.SECP256R1())
+    alternative: list[x509.GeneralName] = []
+    for name in names:
+        try:
+            alternative.append(x509.IPAddress(ipaddress.ip_address(name)))
+        except ValueError:
+            alternative.append(x509.DNSName(name))
+    now = datetime.datetime.now(datetime.UTC)
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)]))
+        .issuer_name(ca_cert.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=3650))
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(x509.SubjectAlternativeName(alternative), critical=False)
+        .add_extension(
+            x509.ExtendedKeyUsage(
+                [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+            ),
+            critical=False,
+        )
+        .add_extension(
+            x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_cert.public_key()),
+            critical=False,
+        )
+        .sign(ca_key, hashes.SHA256())
+    )
+    key_pem = key.private_bytes(
+        serialization.Encoding.PEM,
+        serialization.PrivateFormat.PKCS8,
+        serialization.NoEncryption(),
+    )
+    return cert.public_bytes(serialization.Encoding.PEM), key_pem
