@@ -1,5 +1,10 @@
 """The trial runner: starts, follows and ends trials on the rig, and records them.
 
+Every start command carries a fresh run token; a status or telemetry batch of the active
+run that does not carry it (forged, or stray from another lab) is refused: counted
+(`refused`, shown in the live readout), alerted once per run and key, and written to the
+audit log as counts per key and reason, not a row per message.
+
 One server drives one rig (``settings.rig``). A trial run goes
 
     start command → ``starting`` → (rig status running) ``running``
@@ -28,6 +33,7 @@ reset (:meth:`Lab.start_blocker`).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import math
@@ -79,6 +85,10 @@ class Lab:
         self.latest_telemetry: dict[str, Any] | None = None
         self.latest_telemetry_at: float | None = None
         self.health: dict[str, tuple[Health, float]] = {}
+        self.refused: collections.Counter[tuple[str, str]] = collections.Counter()
+        """Rig messages refused, by (key, reason) [count]: forged or stray ones."""
+        self._refused_audited: collections.Counter[tuple[str, str]] = collections.Counter()
+        self._refusal_alerted: set[tuple[int, str]] = set()
         self._estop_sent = False
         """An emergency stop went out from this server and no reset since."""
         self.guidance_watch = GuidanceWatch()
@@ -213,7 +223,12 @@ class Lab:
                 run_id = run.id
                 session_id = ps.id
             self._active = RunMonitor(
-                run_id, rig_trial_id, session_id, time.monotonic(), guided=drive.guided
+                run_id,
+                rig_trial_id,
+                session_id,
+                time.monotonic(),
+                guided=drive.guided,
+                run_token=command.run_token,
             )
             self.guidance_watch.clear()
         self.rig_link.send(command)
@@ -259,7 +274,48 @@ class Lab:
 
     # -- rig callbacks (zenoh threads) --------------------------------------------------------
 
+    def _refuse(self, key: str, reason: str, active: RunMonitor | None) -> None:
+        """Count a refused rig message; the first of a run raises an alert. The audit log
+        gets the counts per key and reason (`_audit_refusals`), not a row per message."""
+        with self._lock:
+            self.refused[(key, reason)] += 1
+            alert = active is not None and (active.run_id, key) not in self._refusal_alerted
+            if alert:
+                self._refusal_alerted.add((active.run_id, key))
+        if alert:
+            log.warning("refused %s for run %s: %s", key, active.rig_trial_id, reason)
+            with session_scope(self.factory) as db:
+                db.add(
+                    Alert(
+                        session_id=active.session_id,
+                        level="critical",
+                        kind="rig_message_refused",
+                        message=f"A {key} message that does not belong to drive "
+                        f"{active.rig_trial_id} was refused ({reason}): someone else may be "
+                        "publishing on the rig network. The drive is not affected.",
+                    )
+                )
+
+    def _audit_refusals(self) -> None:
+        with self._lock:
+            new = self.refused - self._refused_audited
+            self._refused_audited = collections.Counter(self.refused)
+        if not new:
+            return
+        with session_scope(self.factory) as db:
+            for (key, reason), count in sorted(new.items()):
+                audit(db, "system", "rig.refused", key, reason=reason, count=count)
+
     def on_status(self, status: TrialStatus) -> None:
+        with self._lock:
+            active = self._active
+        if (
+            active is not None
+            and status.trial_id == active.rig_trial_id
+            and status.run_token != active.run_token
+        ):
+            self._refuse("trial/status", "wrong run token", active)
+            return
         self.latest_status = status
         self.latest_status_at = time.monotonic()
         with self._lock:
@@ -286,6 +342,11 @@ class Lab:
                 timer.start()
 
     def on_telemetry(self, batch: Telemetry) -> None:
+        with self._lock:
+            active = self._active
+        if active is not None and batch.run_token != active.run_token:
+            self._refuse("telemetry", "wrong run token", active)
+            return
         if batch.rows:
             self.latest_telemetry = dict(zip(batch.columns, batch.rows[-1], strict=True))
             self.latest_telemetry_at = time.monotonic()
@@ -342,6 +403,7 @@ class Lab:
         timeout = self.settings.server.rig_start_timeout
         while not self._stop.wait(min(0.25, timeout / 4)):
             self._check_nodes()
+            self._audit_refusals()
             with self._lock:
                 active = self._active
                 stale = active is not None and active.start_overdue(time.monotonic(), timeout)
@@ -440,6 +502,7 @@ class Lab:
             },
             "bad_messages": self.rig_link.bad_messages if self.rig_link is not None else 0,
             "rejected_telemetry_batches": self.recorder.rejected_batches,
+            "refused_messages": {f"{k} ({r})": n for (k, r), n in sorted(self.refused.items())},
         }
         return _finite(live)
 

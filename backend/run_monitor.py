@@ -52,6 +52,9 @@ class RunMonitor:
     """Rig nodes lost during the run → trial time [s] of the rig's latest status then."""
     guided: bool = False
     """The drive's law applies a guidance torque, so the controller must answer."""
+    run_token: str | None = None
+    """The fresh token of the run's start command: the rig's status and telemetry of this
+    run must carry it, anything else is refused."""
     requested: str | None = None
     """The experimenter's last command for the run: stop, abort, estop, reset, or
     session_stop (the session was stopped); names the outcome (`REQUESTED_OUTCOMES`)."""

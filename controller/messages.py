@@ -343,8 +343,12 @@ class Telemetry:
     """Column names, in row order."""
     rows: tuple[tuple[Any, ...], ...] = field(default=())
     """The rows: floats, or str for text columns."""
+    run_token: str | None = None
+    """The run token of the trial the rows belong to (`TrialCommand.run_token`), carried in
+    the descriptor; the server records only batches of the run it started."""
 
     def __post_init__(self) -> None:
+        _check_run_token(self.run_token)
         columns = tuple(self.columns)
         if not columns or not all(isinstance(c, str) and c for c in columns):
             raise ValueError("columns must be a non-empty sequence of non-empty strings")
@@ -388,7 +392,8 @@ class Telemetry:
             if is_text
         }
         descriptor = json.dumps(
-            {"columns": list(self.columns), "text": text_columns}, separators=(",", ":")
+            {"columns": list(self.columns), "text": text_columns, "run_token": self.run_token},
+            separators=(",", ":"),
         ).encode()
         numeric = [j for j, is_text in enumerate(text) if not is_text]
         block = np.array([[row[j] for j in numeric] for row in self.rows], dtype="<f8").reshape(
@@ -417,6 +422,7 @@ class Telemetry:
             descriptor = json.loads(buf[offset : offset + descriptor_len])
             columns = tuple(descriptor["columns"])
             text_columns = dict(descriptor["text"])
+            run_token = descriptor.get("run_token")
         except (ValueError, KeyError, TypeError) as error:
             raise MessageError(f"{name}: bad descriptor: {error}") from error
         offset += descriptor_len
@@ -446,7 +452,7 @@ class Telemetry:
             for i in range(n_rows)
         )
         try:
-            return cls(columns, rows)
+            return cls(columns, rows, run_token)
         except ValueError as error:
             raise MessageError(f"{name}: {error}") from error
 
@@ -495,6 +501,11 @@ def _build(cls: type, obj: dict[str, Any], names: tuple[str, ...]):
         return cls(**{name: obj[name] for name in names if name in obj})
     except (TypeError, ValueError) as error:
         raise MessageError(f"{cls.__name__}: {error}") from error
+
+
+def _check_run_token(token: Any) -> None:
+    if token is not None and (not isinstance(token, str) or len(token) > 128):
+        raise ValueError("run_token must be a string of at most 128 characters or None")
 
 
 def _optional_float(value: Any, name: str, *, positive: bool = False) -> float | None:
@@ -576,6 +587,7 @@ class TrialStatus:
         "message",
         "unguided_time",
         "forced_zero_time",
+        "run_token",
     )
 
     trial_id: str | None
@@ -597,8 +609,12 @@ class TrialStatus:
     """Trial time so far whose applied torque the controller's safety layer forced to (or
     towards) zero: e-stop, watchdog or invalid input (`FORCED_ZERO_FLAGS`) [s] (optional on
     the wire)."""
+    run_token: str | None = None
+    """The run token of the trial's start command (`TrialCommand.run_token`), which binds
+    the status to that run; None when idle (optional on the wire)."""
 
     def __post_init__(self) -> None:
+        _check_run_token(self.run_token)
         if self.state not in TRIAL_STATES:
             raise ValueError(f"state must be one of {TRIAL_STATES}, got {self.state!r}")
         if self.trial_id is not None and not isinstance(self.trial_id, str):

@@ -257,7 +257,10 @@ class SimCore:
                 self.status.unguided_time,
                 self.status.forced_zero_time,
             )
-        self.status = TrialStatus(trial_id, state, t, s, progress, message, unguided, forced_zero)
+        token = trial.command.run_token if trial is not None else self.status.run_token
+        self.status = TrialStatus(
+            trial_id, state, t, s, progress, message, unguided, forced_zero, token
+        )
         return self.status
 
     def progress(self) -> float:
@@ -297,7 +300,12 @@ class SimCore:
         from controller.simulation import TrialRun, TrialSpec
 
         if self.options.driver == "wheel" and self._latest_wheel is None:
-            self.status = TrialStatus(command.trial_id, "error", message="no wheel/state received")
+            self.status = TrialStatus(
+                command.trial_id,
+                "error",
+                message="no wheel/state received",
+                run_token=command.run_token,
+            )
             return self.status
         drive = command.drive
         try:
@@ -305,7 +313,9 @@ class SimCore:
             run = TrialRun(spec, self.road(drive.road), dt=self.options.period)
         except (ValueError, OSError, KeyError) as error:
             log.error("cannot start trial %s: %s", command.trial_id, error)
-            self.status = TrialStatus(command.trial_id, "error", message=str(error))
+            self.status = TrialStatus(
+                command.trial_id, "error", message=str(error), run_token=command.run_token
+            )
             return self.status
         self.trial = _Trial(command, run, SafetyFilter(self.options.limits))
         self._latest_torque = None  # never apply an answer to a previous trial's state
@@ -324,7 +334,7 @@ class SimCore:
     def _end(self, state: str, message: str) -> list[Any]:
         out: list[Any] = []
         if self._rows:
-            out.append(Telemetry(self.columns, tuple(self._rows)))
+            out.append(Telemetry(self.columns, tuple(self._rows), self._run_token()))
             self._rows = []
         status = self._set_status(state, message)
         out.append(status)
@@ -333,6 +343,9 @@ class SimCore:
         return out
 
     # -- stepping --------------------------------------------------------------------------
+
+    def _run_token(self) -> str | None:
+        return self.trial.command.run_token if self.trial is not None else None
 
     def vehicle_state(self) -> VehicleState:
         trial = self.trial
@@ -361,7 +374,7 @@ class SimCore:
         self.trial.row_flags = 0
         self._rows.append(tuple(row[c] for c in self.columns))
         if len(self._rows) >= self.options.telemetry_batch:
-            batch = Telemetry(self.columns, tuple(self._rows))
+            batch = Telemetry(self.columns, tuple(self._rows), self._run_token())
             self._rows = []
             return batch
         return None

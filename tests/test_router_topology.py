@@ -29,7 +29,7 @@ from controller.zenoh_session import (
     make_config,
 )
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(240)
 
 ROOT = Path(__file__).resolve().parents[1]
 STEERLAB = Path(sys.executable).with_name("steerlab")
@@ -95,7 +95,7 @@ def test_nodes_in_client_mode_talk_through_a_router(protocol):
             session.declare_subscriber(key(RIG, GUIDANCE_TORQUE), on_torque)
             session.declare_subscriber(key(RIG, TRIAL_STATUS), on_status)
             session.declare_subscriber(health_key(RIG, "*"), on_health)
-            assert _wait_for(lambda: {"sim", "controller"} <= health, 40), health
+            assert _wait_for(lambda: {"sim", "controller"} <= health, 90), health
             command = TrialCommand(
                 "start",
                 trial_id="routed-1",

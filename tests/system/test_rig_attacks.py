@@ -10,6 +10,7 @@ import zenoh
 from system_harness import RigListener, free_port, steerlab, stop, wait_for
 
 from backend.core.config import ZenohSettings
+from controller.drive import DriveSpec
 from controller.messages import GuidanceCommand, TrialCommand, VehicleState
 from controller.safety import SafetyLimits
 from controller.zenoh_session import GUIDANCE_TORQUE, TRIAL_COMMAND, VEHICLE_STATE, key, make_config
@@ -17,17 +18,13 @@ from controller.zenoh_session import GUIDANCE_TORQUE, TRIAL_COMMAND, VEHICLE_STA
 pytestmark = pytest.mark.timeout(120)
 
 
-def start_command(trial_id: str, duration: float, **fields) -> TrialCommand:
+def start_command(trial_id: str, duration: float) -> TrialCommand:
     return TrialCommand(
         "start",
         trial_id=trial_id,
         participant="P01",
-        condition="TLC",
-        lane_width=3.0,
-        kind="test",
-        seed=3,
+        drive=DriveSpec(law="tlc", lane_width=3.0, kind="test", seed=3),
         duration=duration,
-        **fields,
     )
 
 
@@ -49,7 +46,7 @@ def test_a_forged_25_newton_metre_torque_never_reaches_the_simulated_wheel(tmp_p
 
             def answer(sample) -> None:
                 state = VehicleState.from_bytes(sample.payload)
-                torque.put(GuidanceCommand(state.seq, state.t, 25.0, "TLC").to_bytes())
+                torque.put(GuidanceCommand(state.seq, state.t, 25.0, "tlc").to_bytes())
                 answered.set()
 
             session.declare_subscriber(key(rig, VEHICLE_STATE), answer)
@@ -76,3 +73,52 @@ def test_a_forged_25_newton_metre_torque_never_reaches_the_simulated_wheel(tmp_p
     assert max(abs(t) for t in applied) <= limit
     assert sum(1 for t in applied if t == pytest.approx(limit)) > 100  # the attack did arrive
     assert health["clamped_torque_steps"] > 1000
+
+
+def test_a_forged_status_or_telemetry_batch_with_a_wrong_token_changes_nothing(tmp_path):
+    """The server (real SQLite, real Arrow stream and Parquet file) during a run whose start
+    command carried the token "good": a forged end and forged rows, then the real ones."""
+    import json as json_module
+
+    from sqlalchemy import select
+    from test_fault_fixes import _lab_with_running_run
+
+    from backend.db import session_scope
+    from backend.models import Alert, AuditEntry, TrialRun
+    from controller.messages import Telemetry, TrialStatus
+    from controller.telemetry_io import TELEMETRY_COLUMNS, read_telemetry
+
+    lab, active = _lab_with_running_run(tmp_path)
+    active.run_token = "good"
+
+    def batch(t0: float, lateral: float, token: str | None) -> Telemetry:
+        rows = []
+        for i in range(10):
+            row = {c: 0.0 for c in TELEMETRY_COLUMNS}
+            row.update(t=t0 + 0.01 * i, lateral_offset=lateral, section="straight")
+            rows.append(tuple(row[c] for c in TELEMETRY_COLUMNS))
+        return Telemetry(tuple(TELEMETRY_COLUMNS), tuple(rows), token)
+
+    for forged_token in ("forged", None, "forged", "forged", "forged"):
+        lab.on_status(TrialStatus("R1", "finished", t=4.6, run_token=forged_token))
+        lab.on_telemetry(batch(3.0, 99.0, forged_token))
+    lab._audit_refusals()
+    assert not active.ending and lab._active is active  # the run goes on
+    lab.on_telemetry(batch(3.0, 0.1, "good"))
+    lab._audit_refusals()  # nothing new: no row for a quiet period
+    with session_scope(lab.factory) as db:
+        run = db.get(TrialRun, active.run_id)
+        assert run.status == "running" and run.end_state is None
+        refusals = db.scalars(select(AuditEntry).where(AuditEntry.action == "rig.refused")).all()
+        counts = {(entry.target, entry.detail["count"]) for entry in refusals}
+        alerts = db.scalars(select(Alert).where(Alert.kind == "rig_message_refused")).all()
+    assert counts == {("trial/status", 5), ("telemetry", 5)}  # one row per key, counted
+    assert len(alerts) == 2  # one per key and run, however many forgeries
+    path = lab.recorder.close({"end_state": "finished"}).path
+    frame, metadata = read_telemetry(path)
+    assert len(frame) == 10 and (frame["lateral_offset"] == 0.1).all()
+    assert "99" not in json_module.dumps(metadata)
+    assert lab.live()["refused_messages"] == {
+        "telemetry (wrong run token)": 5,
+        "trial/status (wrong run token)": 5,
+    }
