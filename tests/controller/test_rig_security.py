@@ -102,7 +102,7 @@ def test_a_node_refuses_to_listen_openly_and_says_why(tmp_path):
         env={"STEERLAB_ZENOH__AUTH": "false", "STEERLAB_DATA_DIR": str(tmp_path), "PATH": ""},
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=240,  # the refusal comes before the sim loads its kernels; imports can be slow
     )
     assert result.returncode != 0
     assert "refusing to listen on tcp/0.0.0.0:0 without authentication" in result.stderr
@@ -160,3 +160,29 @@ def test_every_rule_holds_on_a_real_router(credentials):
     }
     remote = {(s, n, p) for s, n, p in received if s != p}  # a session hears itself locally
     assert remote == {(s, n, p) for s, n, p in expected if s != p}
+
+
+def test_without_credentials_or_with_a_wrong_password_nobody_connects(credentials, tmp_path):
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    router = ZenohSettings(
+        mode="router", listen=[endpoint], connect=[], auth=True, credentials_dir=credentials
+    )
+    # The same lab CA and certificates (TLS passes), but no password, or a wrong one.
+    stolen = tmp_path / "stolen"
+    for role in ("viewer", ROUTER):
+        (stolen / role).mkdir(parents=True, mode=0o700)
+        for path in role_files(credentials, role).folder.iterdir():
+            (stolen / role / path.name).write_bytes(path.read_bytes())
+            (stolen / role / path.name).chmod(0o600)
+    (stolen / "viewer" / "password").write_text("guessed\n")
+    with zenoh.open(make_config(router, node=ROUTER)):
+        for auth, directory in ((False, credentials), (True, stolen)):
+            settings = ZenohSettings(
+                mode="client", connect=[endpoint], auth=auth, credentials_dir=directory
+            )
+            config = make_config(settings, node="viewer")
+            config.insert_json5("connect/timeout_ms", "2000")
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(config)
+        good = ZenohSettings(mode="client", connect=[endpoint], credentials_dir=credentials)
+        zenoh.open(make_config(good, node="viewer")).close()
