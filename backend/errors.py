@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["ConflictError", "ForbiddenError", "NotFoundError"]
+__all__ = ["ConflictError", "ForbiddenError", "InputError", "NotFoundError"]
 
 
 class ConflictError(ValueError):
@@ -15,3 +15,9 @@ class NotFoundError(LookupError):
 
 class ForbiddenError(PermissionError):
     """Authenticated, but not allowed to do this (HTTP 403)."""
+
+
+class InputError(ValueError):
+    """The request breaks a rule (HTTP 422). The text names the field and the rule and is
+    sent to the client, so it must never repeat the input; any other ``ValueError`` reaches
+    the client as a generic message only."""

@@ -236,6 +236,11 @@ class Lab:
 
     def command(self, action: str, actor: str) -> None:
         """Send stop, abort, estop or reset to the rig (for the running trial, if any)."""
+        active = self.publish_command(action)
+        self.record_command(action, actor, active)
+
+    def publish_command(self, action: str) -> RunMonitor | None:
+        """Only the rig message of :meth:`command` (no database): returns the run it was for."""
         if action not in ("stop", "abort", "estop", "reset"):
             raise ValueError(f"unknown rig action {action!r}")
         if self.rig_link is None:
@@ -251,6 +256,10 @@ class Lab:
         self.rig_link.send(
             TrialCommand(action=action, trial_id=active.rig_trial_id if active else None)
         )
+        return active
+
+    def record_command(self, action: str, actor: str, active: RunMonitor | None) -> None:
+        """The audit entry (and for an emergency stop the alert) of a sent command."""
         with session_scope(self.factory) as db:
             audit(db, actor, f"rig.{action}", f"run:{active.run_id}" if active else "rig")
             if action == "estop":
@@ -262,6 +271,13 @@ class Lab:
                         message=f"Emergency stop by {actor}.",
                     )
                 )
+
+    def estop_now(self, actor: str) -> None:
+        """The emergency stop on the caller's thread at once; its bookkeeping on another."""
+        active = self.publish_command("estop")
+        threading.Thread(
+            target=self.record_command, args=("estop", actor, active), name="estop-record"
+        ).start()
 
     def abort_for_session(self, session_id: int, actor: str) -> None:
         """Abort the rig's trial if it belongs to ``session_id`` (session stopped)."""

@@ -1,22 +1,33 @@
 """The FastAPI app of the experiment server: ``create_app(settings)``.
 
-At start-up (the app's lifespan) the database is upgraded to the newest migration, the
-``admin`` account is created on first start, half-written telemetry is recovered, and the
-server joins the rig's zenoh network. Every route lives under ``/api``; ``GET /api/health``
-is the only one open without a login.
+At start-up (the app's lifespan) the process umask becomes 077 (data at rest is 0700/0600),
+the database is upgraded to the newest migration, the ``admin`` account is created on first
+start, half-written telemetry is recovered, and the server joins the rig's zenoh network.
+Every route lives under ``/api``; ``GET /api/health``, the login and the tablet's pairing
+are the only ones open without a login.
+
+Abuse: request bodies are capped (``server.max_body_bytes``, protocols
+``server.max_protocol_bytes``; 413 before reading more), validation errors name the field
+and the rule but never echo the input, unexpected ``ValueError`` text stays in the log,
+refused requests (403, 429) are counted into the audit log once a minute, and HTTPS
+responses carry HSTS.
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from backend.core.config import Settings, get_settings
-from backend.errors import ConflictError, ForbiddenError, NotFoundError
+from backend.errors import ConflictError, ForbiddenError, InputError, NotFoundError
+from backend.limits import BodyLimit
 from backend.questionnaires import AnswerError
 
 __all__ = ["create_app"]
@@ -31,10 +42,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         from backend import auth
+        from backend.api.routes.exports import remove_old_exports
+        from backend.audit import RefusalCounter
         from backend.db import make_engine, make_session_factory, session_scope, upgrade_database
         from backend.lab import Lab
 
+        os.umask(0o077)  # database, telemetry and exports: this user only
         settings.data_dir.mkdir(parents=True, exist_ok=True)
+        settings.data_dir.chmod(0o700)
         engine = make_engine(settings.resolved_database_url)
         upgrade_database(engine)
         factory = make_session_factory(engine)
@@ -49,7 +64,35 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.engine = engine
         app.state.session_factory = factory
         app.state.lab = lab
-        app.state.limiter = auth.AttemptLimiter()
+        app.state.login_throttle = auth.LoginThrottle()
+        app.state.pairing_throttle = auth.LoginThrottle()
+        app.state.verify_pool = auth.VerifyPool(
+            settings.server.login_workers, settings.server.login_capacity
+        )
+        app.state.refusals = RefusalCounter()
+        stop = threading.Event()
+
+        def write_refusals() -> None:
+            try:
+                with session_scope(factory) as db:
+                    app.state.refusals.flush(db)
+            except Exception:  # counted again from zero; the log says why
+                log.exception("writing refused requests to the audit log failed")
+
+        def housekeeping() -> None:
+            """Refusals into the audit log, old exports removed, idle throttle keys dropped."""
+            while True:
+                remove_old_exports(settings.data_dir, settings.server.export_keep_days)
+                app.state.login_throttle.forget_idle()
+                app.state.pairing_throttle.forget_idle()
+                if stop.wait(5.0):
+                    write_refusals()
+                    return
+                if app.state.refusals.due():
+                    write_refusals()
+
+        keeper = threading.Thread(target=housekeeping, name="housekeeping", daemon=True)
+        keeper.start()
         from backend.power_jobs import PowerJobs
 
         app.state.power_jobs = PowerJobs(settings.data_dir / "power")
@@ -57,6 +100,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             app.state.power_jobs.close()
+            stop.set()
+            keeper.join(15.0)
+            app.state.verify_pool.close()
             lab.close()
             engine.dispose()
 
@@ -64,7 +110,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="steerlab experiment server",
         summary="Studies, counterbalanced protocol, questionnaires, trial recording.",
         lifespan=lifespan,
-        docs_url="/api/docs",
+        docs_url="/api/docs" if settings.server.api_docs else None,
         openapi_url="/api/openapi.json",
         redoc_url=None,
     )
@@ -81,6 +127,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.middleware("http")
     async def security_headers(request: Request, call_next):
         response = await call_next(request)
+        if response.status_code in (403, 429):
+            refusals = getattr(request.app.state, "refusals", None)
+            if refusals is not None:
+                client = request.client.host if request.client else "unknown"
+                refusals.note(response.status_code, client, request.url.path)
+        if request.url.scheme == "https":
+            response.headers.setdefault(
+                "Strict-Transport-Security", "max-age=31536000; includeSubDomains"
+            )
         response.headers.setdefault("X-Content-Type-Options", "nosniff")
         response.headers.setdefault("X-Frame-Options", "DENY")
         response.headers.setdefault("Referrer-Policy", "same-origin")
@@ -88,10 +143,40 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             response.headers.setdefault("Cache-Control", "no-store")
         return response
 
+    # outermost: a body too large is refused before any route or middleware reads it
+    app.add_middleware(
+        BodyLimit,
+        default=settings.server.max_body_bytes,
+        paths={("POST", "/api/studies"): settings.server.max_protocol_bytes + 16_384},
+    )
     return app
 
 
+def validation_problems(errors) -> list[dict]:
+    """Pydantic's errors as field + rule only: never the input, its context or a URL."""
+    problems = []
+    for error in errors:
+        message = str(error.get("msg", "invalid"))
+        if error.get("type") == "value_error":
+            message = "the value breaks a rule of this field"  # a validator's own text
+        problems.append(
+            {"loc": list(error.get("loc", ())), "msg": message, "type": error.get("type")}
+        )
+    return problems
+
+
 def _install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse(
+            {"detail": validation_problems(exc.errors())},
+            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
+        )
+
+    @app.exception_handler(InputError)
+    async def input_error(request: Request, exc: InputError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)
+
     @app.exception_handler(AnswerError)
     async def answer_error(request: Request, exc: AnswerError) -> JSONResponse:
         detail = [
@@ -120,10 +205,15 @@ def _install_error_handlers(app: FastAPI) -> None:
     async def out_of_range(request: Request, exc: OverflowError) -> JSONResponse:
         # e.g. an id beyond SQLite's 64-bit integers in the path: no such thing can exist
         return JSONResponse(
-            {"detail": f"a number in the request is out of range (64-bit integers): {exc}"},
+            {"detail": "a number in the request is out of range (64-bit integers)"},
             status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
         )
 
     @app.exception_handler(ValueError)
     async def bad_value(request: Request, exc: ValueError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=status.HTTP_422_UNPROCESSABLE_CONTENT)
+        # rules meant for the client raise InputError; any other text may hold the input
+        log.info("a request was refused: %s", exc)
+        return JSONResponse(
+            {"detail": "a value in the request is invalid"},
+            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
+        )

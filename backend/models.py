@@ -18,6 +18,7 @@ from backend.db import Base, UTCDateTime, utcnow
 
 __all__ = [
     "Alert",
+    "AuditChain",
     "AuditEntry",
     "Experimenter",
     "LoginSession",
@@ -41,6 +42,8 @@ class Experimenter(Base):
     username: Mapped[str] = mapped_column(String(64), unique=True)
     password_hash: Mapped[str] = mapped_column(String(255))
     is_active: Mapped[bool] = mapped_column(Boolean, default=True)
+    role: Mapped[str] = mapped_column(String(16), default="experimenter")
+    """administrator, experimenter or analyst (``backend.auth.ROLES``)."""
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
 
 
@@ -212,6 +215,8 @@ class TabletPairing(Base):
     revoked: Mapped[bool] = mapped_column(Boolean, default=False)
     created_by: Mapped[str] = mapped_column(String(64))
 
+    session: Mapped[ParticipantSession] = relationship()
+
 
 class Alert(Base):
     """Something the console must show (nausea stop, rig error, interrupted trial)."""
@@ -232,7 +237,12 @@ class Alert(Base):
 
 
 class AuditEntry(Base):
-    """Who did what, when (append-only; never holds passwords, tokens or codes)."""
+    """Who did what, when (append-only; never holds passwords, tokens or codes).
+
+    Hash-chained: ``entry_hash`` covers the row's content and ``previous_hash`` (the hash of
+    the row before it), so an edited or deleted row breaks the chain (``steerlab audit
+    verify``).
+    """
 
     __tablename__ = "audit_log"
 
@@ -242,6 +252,8 @@ class AuditEntry(Base):
     action: Mapped[str] = mapped_column(String(64))
     target: Mapped[str] = mapped_column(String(128), default="")
     detail: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    previous_hash: Mapped[str] = mapped_column(String(64), default="")
+    entry_hash: Mapped[str] = mapped_column(String(64), default="")
 
 
 class Note(Base):
@@ -256,3 +268,17 @@ class Note(Base):
     author: Mapped[str] = mapped_column(String(96))
     text: Mapped[str] = mapped_column(Text)
     created_at: Mapped[dt.datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class AuditChain(Base):
+    """The head of the audit chain (one row): how many entries and the newest one's hash.
+
+    Every audit entry first updates this row, which serialises writers of the chain (the
+    row lock in PostgreSQL, the write lock in SQLite) and lets a deleted last row show.
+    """
+
+    __tablename__ = "audit_chain"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    length: Mapped[int] = mapped_column(Integer, default=0)
+    last_hash: Mapped[str] = mapped_column(String(64), default="")

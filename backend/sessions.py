@@ -32,7 +32,7 @@ from sqlalchemy.orm import Session, object_session
 from backend import questionnaires
 from backend.audit import audit
 from backend.db import utcnow
-from backend.errors import ConflictError, NotFoundError
+from backend.errors import ConflictError, InputError, NotFoundError
 from backend.models import (
     Alert,
     Note,
@@ -61,7 +61,8 @@ __all__ = [
     "tablet_view",
 ]
 
-PARTICIPANT_CODE_PATTERN = re.compile(r"^(?=.*[0-9])[A-Z0-9][A-Z0-9-]{1,15}$")
+PARTICIPANT_CODE_PATTERN = re.compile(r"(?=.*[0-9])[A-Z0-9][A-Z0-9-]{1,15}")
+"""Used with ``fullmatch`` (a ``$`` anchor would let ``P01\n`` through beside ``P01``)."""
 """Pseudonymous codes only: 2–16 upper-case letters, digits or dashes, at least one digit
 (e.g. ``P01``, ``S2-017``), so that a name cannot be typed in as a code."""
 
@@ -219,9 +220,9 @@ def archive_study(db: Session, study: Study, archived: bool, actor: str) -> None
 def create_participant(db: Session, study: Study, code: str, actor: str) -> Participant:
     """Register a participant: least-used sequence, its session and its planned trials."""
     require_writable(study)
-    if not PARTICIPANT_CODE_PATTERN.match(code):
-        raise ValueError(
-            f"participant code {code!r} is not pseudonymous: use 2-16 upper-case letters, "
+    if not PARTICIPANT_CODE_PATTERN.fullmatch(code):
+        raise InputError(
+            "code: a participant code is pseudonymous: 2-16 upper-case letters, "
             "digits or dashes with at least one digit (e.g. P01)"
         )
     if db.scalar(

@@ -5,11 +5,14 @@ stylesheet from ``frontend/static`` (no build step). The pages hold no data of t
 their scripts read and write the JSON API under ``/api`` with the same session cookie, and
 send the CSRF token (rendered into a ``<meta>`` tag of every console page) on every write.
 
-- Every console page needs a logged-in experimenter; without one the browser is sent to
-  ``/login?next=<page>``.
+- Every console page needs a login with a role that may see it (studies and statistics:
+  every role; sessions, the rig and pairing: administrators and experimenters); without a
+  login the browser is sent to ``/login?next=<page>``, and ``next`` is followed only if it
+  is a same-origin path (:func:`safe_next`).
 - ``/tablet`` is open: it holds nothing until the tablet is paired, and from then on it
   talks only to ``/api/tablet/*`` with its bearer token (kept in the tablet's storage).
-- ``/console/qr.svg`` draws the pairing link as a QR code (segno), for logged-in users only.
+- ``POST /console/qr.svg`` draws the pairing link (sent in the body, so the code never
+  lands in an access log) as a QR code (segno), for experimenters only.
 
 Register with ``app.include_router(backend.web.router)`` (no prefix).
 """
@@ -21,15 +24,17 @@ import math
 import mimetypes
 from dataclasses import asdict, dataclass
 from typing import Annotated, Any
-from urllib.parse import quote
+from urllib.parse import quote, unquote, urlsplit
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, status
+from fastapi import APIRouter, Depends, HTTPException, Request, status
 from fastapi.responses import FileResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
+from pydantic import BaseModel, Field
 from sqlalchemy.orm import Session
 
 from backend import auth, sessions
 from backend.api.deps import get_db
+from backend.audit import audit
 from backend.models import LoginSession
 from frontend import STATIC_DIR, TEMPLATES_DIR
 
@@ -50,21 +55,33 @@ def _current_login(request: Request, db: Session) -> LoginSession | None:
     return auth.find_login(db, token) if token else None
 
 
-def console_login(request: Request, db: DbDep) -> LoginSession:
-    """The experimenter's login, or a redirect to the login page."""
-    login = _current_login(request, db)
-    if login is None:
-        target = request.url.path
-        if request.url.query:
-            target += "?" + request.url.query
-        raise HTTPException(
-            status.HTTP_303_SEE_OTHER,
-            headers={"Location": f"/login?next={quote(target, safe='')}"},
-        )
-    return login
+def page_login(*roles: str):
+    """A page's dependency: a login with one of ``roles`` (403 for another role), or a
+    redirect to the login page. ``.roles`` lists them (the role × route test reads it)."""
+    allowed = frozenset(roles)
+
+    def console_login(request: Request, db: DbDep) -> LoginSession:
+        login = _current_login(request, db)
+        if login is None:
+            target = request.url.path
+            if request.url.query:
+                target += "?" + request.url.query
+            raise HTTPException(
+                status.HTTP_303_SEE_OTHER,
+                headers={"Location": f"/login?next={quote(target, safe='')}"},
+            )
+        if login.experimenter.role not in allowed:
+            raise HTTPException(status.HTTP_403_FORBIDDEN, "your role may not open this page")
+        return login
+
+    console_login.roles = allowed
+    return console_login
 
 
-LoginDep = Annotated[LoginSession, Depends(console_login)]
+LoginDep = Annotated[LoginSession, Depends(page_login(*auth.ROLES))]
+"""Pages every role may read (studies, statistics)."""
+RunLoginDep = Annotated[LoginSession, Depends(page_login(auth.ADMINISTRATOR, auth.EXPERIMENTER))]
+"""Pages of running sessions and the rig."""
 
 
 def _viewer(request: Request) -> dict[str, Any]:
@@ -101,10 +118,23 @@ def _page(request: Request, name: str, login: LoginSession | None, **context: An
     return response
 
 
-def _safe_next(target: str | None) -> str:
-    """Only same-site paths may be a redirect target after login (no open redirect)."""
-    if not target or not target.startswith("/") or target.startswith("//") or "\\" in target:
-        return "/console"
+def safe_next(target: str | None, default: str = "/console") -> str:
+    """``target`` if it is a same-origin path, else ``default`` (no open redirect).
+
+    Refused: anything not starting with one ``/``, a scheme or host once parsed, a backslash,
+    and any control character, also percent-encoded (browsers drop tab and newline from URLs,
+    so ``/\t/evil.example`` would become ``//evil.example``).
+    """
+    if not target or len(target) > 2000:
+        return default
+    for text in (target, unquote(target)):
+        if any(ord(ch) < 0x20 or ord(ch) == 0x7F for ch in text) or "\\" in text:
+            return default
+        if not text.startswith("/") or text.startswith("//"):
+            return default
+        parts = urlsplit(text)
+        if parts.scheme or parts.netloc:
+            return default
     return target
 
 
@@ -119,8 +149,8 @@ def index() -> RedirectResponse:
 @router.get("/login")
 def login_page(request: Request, db: DbDep, next: str | None = None) -> Response:
     if _current_login(request, db) is not None:
-        return RedirectResponse(_safe_next(next), status.HTTP_303_SEE_OTHER)
-    return _page(request, "login.html", None, next_url=_safe_next(next))
+        return RedirectResponse(safe_next(next), status.HTTP_303_SEE_OTHER)
+    return _page(request, "login.html", None, next_url=safe_next(next))
 
 
 @router.get("/console")
@@ -134,7 +164,7 @@ def study_page(study_id: int, request: Request, login: LoginDep) -> Response:
 
 
 @router.get("/console/sessions/{session_id}")
-def session_page(session_id: int, request: Request, login: LoginDep) -> Response:
+def session_page(session_id: int, request: Request, login: RunLoginDep) -> Response:
     from backend.reachable import is_loopback, tablet_origin
 
     settings = request.app.state.settings
@@ -153,7 +183,7 @@ def session_page(session_id: int, request: Request, login: LoginDep) -> Response
 
 
 @router.get("/console/rig")
-def rig_page(request: Request, login: LoginDep) -> Response:
+def rig_page(request: Request, login: RunLoginDep) -> Response:
     return _page(request, "rig.html", login, page="rig")
 
 
@@ -214,25 +244,31 @@ def tablet_page(request: Request) -> Response:
     return response
 
 
-@router.get("/console/qr.svg")
-def qr_svg(login: LoginDep, text: Annotated[str, Query(min_length=1)]) -> Response:
-    """A QR code of ``text`` (the tablet pairing link) as SVG."""
+class QrRequest(BaseModel):
+    text: str = Field(min_length=1, max_length=MAX_QR_TEXT)
+    """The pairing link (its code in the fragment); in the body, never in a URL."""
+
+
+@router.post("/console/qr.svg")
+def qr_svg(body: QrRequest, request: Request, login: RunLoginDep) -> Response:
+    """A QR code of ``text`` (the tablet pairing link) as SVG; a write, so it needs the
+    CSRF token like every other one."""
     import segno
 
-    if len(text) > MAX_QR_TEXT:
+    sent = request.headers.get(auth.CSRF_HEADER, "")
+    if not sent or not auth.tokens_equal(sent, login.csrf_token):
         raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT,
-            f"text must have at most {MAX_QR_TEXT} characters",
+            status.HTTP_403_FORBIDDEN, f"missing or wrong {auth.CSRF_HEADER} header"
         )
     buffer = io.BytesIO()
-    segno.make(text, error="m").save(buffer, kind="svg", scale=6, border=2, dark="#1d2733")
+    segno.make(body.text, error="m").save(buffer, kind="svg", scale=6, border=2, dark="#1d2733")
     return Response(
         buffer.getvalue(), media_type="image/svg+xml", headers={"Cache-Control": "no-store"}
     )
 
 
 @router.get("/console/sessions/{session_id}/tablet")
-def tablet_status(session_id: int, login: LoginDep, db: DbDep) -> dict[str, Any]:
+def tablet_status(session_id: int, login: RunLoginDep, db: DbDep) -> dict[str, Any]:
     """Whether a tablet is paired to the session now (for the pairing card)."""
     from sqlalchemy import select
 
@@ -514,6 +550,17 @@ def statistics_data(
     return out
 
 
+def _audit_download(db: Session, login: LoginSession, study_id: int, name: str) -> None:
+    audit(
+        db,
+        f"experimenter:{login.experimenter.username}",
+        "data.download",
+        f"study:{study_id}",
+        file=name,
+    )
+    db.commit()
+
+
 @router.get("/console/studies/{study_id}/statistics/table1.{fmt}")
 def statistics_table1(
     study_id: int,
@@ -552,6 +599,7 @@ def statistics_table1(
         raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from error
     text = {"csv": lambda t: t.to_csv(index=False), "md": to_markdown, "tex": to_latex}[fmt](table)
     name = f"study{study_id}_table1_{method}_{query.lane_width:g}m_{query.section}.{fmt}"
+    _audit_download(db, login, study_id, name)
     return Response(
         text,
         media_type=types[fmt],
@@ -572,6 +620,7 @@ def statistics_measures(
     except ValueError as error:
         raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from error
     name = f"study{study_id}_measures_{query.section}.csv"
+    _audit_download(db, login, study_id, name)
     return Response(
         measures.to_csv(index=False),
         media_type="text/csv",

@@ -60,9 +60,9 @@ TRIAL_COMMAND = "trial/command"
 TRIAL_STATUS = "trial/status"
 HEALTH_PREFIX = "health"
 
-_RIG_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+_RIG_NAME = re.compile(r"[A-Za-z0-9_.-]+")  # fullmatch: "$" would accept a trailing newline
 _CHUNK = r"(?:[A-Za-z0-9_.-]+|\*\*?)"
-_KEY_NAME = re.compile(rf"^{_CHUNK}(?:/{_CHUNK})*$")
+_KEY_NAME = re.compile(rf"{_CHUNK}(?:/{_CHUNK})*")
 
 
 def key(rig: str, name: str) -> str:
@@ -71,9 +71,9 @@ def key(rig: str, name: str) -> str:
     `rig` must be a plain name (letters, digits, `_`, `-`, `.`); `name` a slash-separated
     path of such chunks, where a chunk may be the wildcard `*` or `**` (to subscribe).
     """
-    if not isinstance(rig, str) or not _RIG_NAME.match(rig):
+    if not isinstance(rig, str) or not _RIG_NAME.fullmatch(rig):
         raise ValueError(f"rig must be a name of letters, digits, '_', '-', '.', got {rig!r}")
-    if not isinstance(name, str) or not _KEY_NAME.match(name):
+    if not isinstance(name, str) or not _KEY_NAME.fullmatch(name):
         raise ValueError(
             f"key name must be a slash-separated path like 'vehicle/state', got {name!r}"
         )

@@ -2,6 +2,11 @@
 
 ``load_protocol("oudshoorn2018")`` reads ``protocols/oudshoorn2018.yaml`` (the paper's);
 any other argument that names an existing file (or ends in .yaml/.yml) is read as a path.
+
+Protocol text is untrusted (a study can be created from an uploaded file): it may have at
+most :data:`MAX_PROTOCOL_BYTES`, is parsed by :class:`NoAliasLoader` (a safe loader that
+refuses YAML anchors and aliases, so a few KB cannot expand into gigabytes), and the
+models bound every list and string.
 """
 
 from __future__ import annotations
@@ -14,9 +19,12 @@ from pydantic import ValidationError
 from protocols.models import PlannedTrial, Protocol, SequenceSpec
 
 __all__ = [
+    "MAX_PROTOCOL_BYTES",
     "PROTOCOL_DIR",
+    "NoAliasLoader",
     "PlannedTrial",
     "Protocol",
+    "ProtocolError",
     "SequenceSpec",
     "available_protocols",
     "load_protocol",
@@ -25,6 +33,25 @@ __all__ = [
 
 PROTOCOL_DIR = Path(__file__).resolve().parent
 """Where the shipped protocol files live."""
+MAX_PROTOCOL_BYTES = 262_144
+"""Longest protocol text accepted [bytes] (the paper's is under 3 KB)."""
+
+
+class NoAliasLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` without anchors and aliases (no "billion laughs" expansion)."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.events.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, "YAML aliases (*name) are not allowed in a protocol", event.start_mark
+            )
+        event = self.peek_event()
+        if getattr(event, "anchor", None) is not None:
+            raise yaml.composer.ComposerError(
+                None, None, "YAML anchors (&name) are not allowed in a protocol", event.start_mark
+            )
+        return super().compose_node(parent, index)
 
 
 def available_protocols() -> list[str]:
@@ -47,15 +74,29 @@ def load_protocol(name_or_path: str | Path) -> Protocol:
     return protocol_from_text(path.read_text(encoding="utf-8"), source=str(path))
 
 
+class ProtocolError(ValueError):
+    """A protocol text breaks a rule; the message names where and which (never the input)."""
+
+
 def protocol_from_text(text: str, source: str = "protocol text") -> Protocol:
-    """Validate a protocol given as YAML text."""
+    """Validate a protocol given as YAML text (``ProtocolError`` naming the broken rule)."""
+    size = len(text.encode("utf-8", errors="replace"))
+    if size > MAX_PROTOCOL_BYTES:
+        raise ProtocolError(f"{source} has {size} bytes; a protocol may have {MAX_PROTOCOL_BYTES}")
     try:
-        raw = yaml.safe_load(text)
+        raw = yaml.load(text, Loader=NoAliasLoader)
+    except yaml.MarkedYAMLError as exc:
+        where = f" (line {exc.problem_mark.line + 1})" if exc.problem_mark else ""
+        raise ProtocolError(f"{source} is not valid YAML{where}: {exc.problem}") from exc
     except yaml.YAMLError as exc:
-        raise ValueError(f"{source} is not valid YAML: {exc}") from exc
+        raise ProtocolError(f"{source} is not valid YAML") from exc
     if not isinstance(raw, dict):
-        raise ValueError(f"{source} must hold a mapping at the top level")
+        raise ProtocolError(f"{source} must hold a mapping at the top level")
     try:
         return Protocol.model_validate(raw)
     except ValidationError as exc:
-        raise ValueError(f"{source} is invalid:\n{exc}") from exc
+        problems = "\n".join(
+            f"  {'.'.join(str(part) for part in error['loc']) or '(top)'}: {error['msg']}"
+            for error in exc.errors(include_input=False, include_url=False)
+        )
+        raise ProtocolError(f"{source} is invalid:\n{problems}") from exc

@@ -18,8 +18,9 @@ MAN-REF-TLC with 3 m first, 1 is MAN-REF-TLC with 5 m first, 2 is MAN-TLC-REF wi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import (
     AliasChoices,
@@ -50,6 +51,14 @@ __all__ = [
 ]
 
 
+MAX_LIST = 64
+"""Longest list (trials of a block, width orders, rules) a protocol may hold (bounded
+input: a protocol can be uploaded)."""
+MAX_CONDITIONS = 8
+MAX_SEQUENCES = 5040
+"""Most counterbalanced sequences (condition orders × width orders) a protocol may make."""
+Name = Annotated[str, Field(max_length=32)]
+
 class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -63,9 +72,9 @@ class ConditionSpec(_Frozen):
     law: Law = Field(validation_alias=AliasChoices("law", "guidance"))
     """Guidance law the rig runs: man (no guidance torque), ref, tlc (``guidance:`` is
     read too, the key of the first protocol files)."""
-    label: str = ""
+    label: str = Field(default="", max_length=200)
     """Human-readable description for the experimenter."""
-    parameters: dict[str, float] = Field(default_factory=dict)
+    parameters: dict[str, float] = Field(default_factory=dict, max_length=32)
     """Overrides of the law's parameters (field names of the controller's params dataclass,
     e.g. ``gain`` = K_cbg of tlc); checked at load."""
 
@@ -88,8 +97,8 @@ class TrialSlot(_Frozen):
     """
 
     kind: TrialKind
-    lane_width: str | None = None
-    width_order_position: int | None = Field(default=None, ge=0)
+    lane_width: str | None = Field(default=None, max_length=32)
+    width_order_position: int | None = Field(default=None, ge=0, le=64)
 
     @model_validator(mode="after")
     def _one_width_source(self) -> TrialSlot:
@@ -101,14 +110,16 @@ class TrialSlot(_Frozen):
 class BlockSpec(_Frozen):
     """A block: the trials one condition is driven in, in running order."""
 
-    trials: list[TrialSlot] = Field(min_length=1)
+    trials: list[TrialSlot] = Field(min_length=1, max_length=MAX_LIST)
 
 
 class CounterbalanceSpec(_Frozen):
     """How orders vary across participants."""
 
     condition_order: Literal["full", "williams", "latin", "fixed"] = "full"
-    width_orders: list[list[str]] = Field(min_length=1)
+    width_orders: list[Annotated[list[Name], Field(max_length=MAX_LIST)]] = Field(
+        min_length=1, max_length=MAX_LIST
+    )
     """Each entry is an order of named lane widths; the same order is used in every block."""
 
 
@@ -118,7 +129,7 @@ class QuestionnaireRule(_Frozen):
     name: QuestionnaireName
     after: Literal["every_trial", "guidance_trial"] = "every_trial"
     """every_trial, or guidance_trial = only after trials whose condition has guidance."""
-    kinds: list[TrialKind] = Field(default_factory=lambda: ["training", "test"])
+    kinds: list[TrialKind] = Field(default_factory=lambda: ["training", "test"], max_length=2)
     """Trial kinds the rule applies to."""
 
 
@@ -135,14 +146,14 @@ class StopRule(_Frozen):
     """Stop the session's remaining trials when an answer reaches a level."""
 
     questionnaire: QuestionnaireName
-    item: str
+    item: str = Field(max_length=64)
     at_or_above: float
 
 
 class TrialSettings(_Frozen):
     """What the rig is told for every trial."""
 
-    road: str = "oudshoorn2018"
+    road: str = Field(default="oudshoorn2018", max_length=100)
     """Road definition name (data/roads/<road>.yaml): ``^[a-z0-9_-]+$``, never a path."""
     duration: float | None = Field(default=None, gt=0.0)
     """Trial length [s]; None = drive the whole road."""
@@ -196,19 +207,19 @@ class PlannedTrial:
 class Protocol(_Frozen):
     """A validated study protocol."""
 
-    name: str = Field(pattern=r"^[a-z0-9_\-]+$")
-    title: str = ""
-    reference: str = ""
-    conditions: list[ConditionSpec] = Field(min_length=1)
-    lane_widths: dict[str, float]
+    name: str = Field(pattern=r"^[a-z0-9_\-]+$", max_length=100)
+    title: str = Field(default="", max_length=300)
+    reference: str = Field(default="", max_length=2000)
+    conditions: list[ConditionSpec] = Field(min_length=1, max_length=MAX_CONDITIONS)
+    lane_widths: dict[Name, float] = Field(max_length=MAX_LIST)
     """Named lane widths [m], e.g. normal: 3.0, wide: 5.0."""
     block: BlockSpec
     counterbalancing: CounterbalanceSpec
-    questionnaires: list[QuestionnaireRule] = Field(default_factory=list)
+    questionnaires: list[QuestionnaireRule] = Field(default_factory=list, max_length=MAX_LIST)
     tlx_weighted: bool = False
     """NASA-TLX with the 15 pairwise comparisons (weighted TLX) instead of raw TLX only."""
     breaks: BreakSpec = Field(default_factory=BreakSpec)
-    stop_rules: list[StopRule] = Field(default_factory=list)
+    stop_rules: list[StopRule] = Field(default_factory=list, max_length=MAX_LIST)
     trial: TrialSettings = Field(default_factory=TrialSettings)
     target_participants: int | None = Field(default=None, ge=1)
 
@@ -231,6 +242,14 @@ class Protocol(_Frozen):
             for width in order:
                 if width not in self.lane_widths:
                     raise ValueError(f"width order names unknown lane width {width!r}")
+        n_orders = {"full": math.factorial(len(names)), "williams": 2 * len(names)}.get(
+            self.counterbalancing.condition_order, len(names)
+        )
+        if n_orders * len(self.counterbalancing.width_orders) > MAX_SEQUENCES:
+            raise ValueError(
+                f"the counterbalancing makes more than {MAX_SEQUENCES} sequences; "
+                "use williams or latin orders for many conditions"
+            )
         lengths = {len(order) for order in self.counterbalancing.width_orders}
         if len(lengths) != 1:
             raise ValueError("all width orders must have the same length")

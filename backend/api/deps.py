@@ -1,9 +1,14 @@
 """Dependencies of the routes: the database session, the lab, and who is asking.
 
 - ``SessionDep``: a database session (routes commit explicitly before answering).
-- ``ExperimenterDep``: a logged-in experimenter (session cookie); writes also need the
+- Who is logged in (session cookie), by role (``backend.auth.ROLES``); writes also need the
   CSRF token in ``X-CSRF-Token``. No cookie → 401; a tablet token here → 403; a write
-  without the right CSRF token → 403.
+  without the right CSRF token → 403; a role that may not do this → 403.
+  - ``ExperimenterDep``: runs sessions (administrator, experimenter).
+  - ``ReaderDep``: reads studies and exports (every role, analysts too).
+  - ``AccountDep``: one's own login and password (every role).
+  - ``AdminDep``: accounts (administrator only).
+  Each dependency carries its ``roles``, so a test can list every route's decision.
 - ``TabletDep``: a paired tablet (``Authorization: Bearer``), bound to one session.
 """
 
@@ -21,7 +26,18 @@ from backend.core.config import Settings
 from backend.lab import Lab
 from backend.models import Experimenter, TabletPairing
 
-__all__ = ["ExperimenterDep", "LabDep", "SessionDep", "SettingsDep", "TabletDep"]
+__all__ = [
+    "AccountDep",
+    "AdminDep",
+    "ExperimenterDep",
+    "ExperimenterNowDep",
+    "LabDep",
+    "ReaderDep",
+    "SessionDep",
+    "SettingsDep",
+    "TabletDep",
+    "requires",
+]
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
@@ -74,7 +90,8 @@ class ExperimenterContext:
         return f"experimenter:{self.experimenter.username}"
 
 
-def get_experimenter(request: Request, db: SessionDep) -> ExperimenterContext:
+def logged_in(request: Request, db: Session, roles: frozenset[str]) -> ExperimenterContext:
+    """The login of this request with one of ``roles``, or the HTTP error that says why not."""
     token = request.cookies.get(auth.SESSION_COOKIE)
     login = auth.find_login(db, token) if token else None
     if login is None:
@@ -94,10 +111,47 @@ def get_experimenter(request: Request, db: SessionDep) -> ExperimenterContext:
             raise HTTPException(
                 status.HTTP_403_FORBIDDEN, f"missing or wrong {auth.CSRF_HEADER} header"
             )
+    if login.experimenter.role not in roles:
+        allowed = ", ".join(r for r in auth.ROLES if r in roles)
+        raise HTTPException(status.HTTP_403_FORBIDDEN, f"this needs the role {allowed}")
     return ExperimenterContext(login.experimenter, login.csrf_token)
 
 
+def requires(*roles: str):
+    """A dependency admitting a login with one of ``roles`` (``.roles`` lists them)."""
+    allowed = frozenset(roles)
+
+    def dependency(request: Request, db: SessionDep) -> ExperimenterContext:
+        return logged_in(request, db, allowed)
+
+    dependency.roles = allowed
+    return dependency
+
+
+def requires_now(*roles: str):
+    """Like :func:`requires`, but checked on the event loop itself, never on a thread of the
+    request pool: for the emergency stop, which must answer while that pool is busy."""
+    allowed = frozenset(roles)
+
+    async def dependency(request: Request) -> ExperimenterContext:
+        with request.app.state.session_factory() as db:
+            return logged_in(request, db, allowed)
+
+    dependency.roles = allowed
+    return dependency
+
+
+get_experimenter = requires(auth.ADMINISTRATOR, auth.EXPERIMENTER)
+get_reader = requires(*auth.ROLES)
+get_admin = requires(auth.ADMINISTRATOR)
+
 ExperimenterDep = Annotated[ExperimenterContext, Depends(get_experimenter)]
+ReaderDep = Annotated[ExperimenterContext, Depends(get_reader)]
+AccountDep = Annotated[ExperimenterContext, Depends(get_reader)]
+AdminDep = Annotated[ExperimenterContext, Depends(get_admin)]
+ExperimenterNowDep = Annotated[
+    ExperimenterContext, Depends(requires_now(auth.ADMINISTRATOR, auth.EXPERIMENTER))
+]
 
 
 def get_tablet(request: Request, db: SessionDep) -> TabletPairing:
@@ -112,4 +166,5 @@ def get_tablet(request: Request, db: SessionDep) -> TabletPairing:
     return pairing
 
 
+get_tablet.roles = frozenset({"tablet"})
 TabletDep = Annotated[TabletPairing, Depends(get_tablet)]

@@ -7,6 +7,7 @@ Build it once per process with `get_settings()`; command-line options override f
 
 from __future__ import annotations
 
+import ipaddress
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -60,6 +61,25 @@ class ServerSettings(BaseModel):
     """Join the zenoh network to command the rig (off for API-only use)."""
     rig_start_timeout: float = Field(default=10.0, gt=0.0)
     """A start the rig does not confirm within this time ends the run as no_rig [s]."""
+    login_workers: int = Field(default=1, ge=1, le=16)
+    """Threads checking passwords (argon2, ~0.4 s each), apart from the request pool."""
+    login_capacity: int = Field(default=8, ge=1, le=1000)
+    """Password checks admitted at once (running or waiting); beyond: 429 + Retry-After."""
+    max_body_bytes: int = Field(default=1_048_576, ge=1024)
+    """Largest request body [bytes]; larger ones are refused with 413 before reading."""
+    max_protocol_bytes: int = Field(default=262_144, ge=1024)
+    """Largest protocol text (an uploaded study protocol) [bytes]."""
+    export_keep_days: float = Field(default=7.0, gt=0.0)
+    """Export bundles are deleted after download, and left-overs after this many days [d]."""
+    api_docs: bool = False
+    """Serve the interactive API docs at /api/docs (they load scripts from a CDN)."""
+    tls_cert: Path | None = None
+    """PEM certificate chain for HTTPS; with `tls_key`. Unset: see `tls`."""
+    tls_key: Path | None = None
+    """PEM private key of `tls_cert` (keep it 0600)."""
+    tls: Literal["auto", "on", "off"] = "auto"
+    """HTTPS: on (the given or the generated lab certificate), off (plain HTTP), or auto:
+    on when serving beyond loopback or when a certificate is given, else off."""
 
 
 class ScreenSettings(BaseModel):
@@ -150,6 +170,24 @@ class Settings(BaseSettings):
     @property
     def resolved_database_url(self) -> str:
         return self.database_url or f"sqlite:///{(self.data_dir / 'steerlab.sqlite').as_posix()}"
+
+
+def serves_beyond_loopback(host: str) -> bool:
+    """Whether a server bound to ``host`` is reachable from other machines."""
+    if host in ("localhost", ""):
+        return host == ""
+    try:
+        return not ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return True  # a host name: assume it is the lab network's
+
+
+def tls_enabled(settings: Settings) -> bool:
+    """Whether the experiment server speaks HTTPS with these settings."""
+    server = settings.server
+    if server.tls == "auto":
+        return server.tls_cert is not None or serves_beyond_loopback(settings.host)
+    return server.tls == "on"
 
 
 @lru_cache

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, Field
 
 from backend.schemas import Strict
@@ -14,13 +16,47 @@ class LoginRequest(Strict):
 
 class LoginPublic(BaseModel):
     username: str
+    role: str
+    """administrator, experimenter or analyst."""
     csrf_token: str
     """Echo it in the ``X-CSRF-Token`` header of every write."""
+    password_problem: str | None = None
+    """The rule this account's (older) password breaks; it still works, but change it."""
 
 
 class MePublic(BaseModel):
     username: str
+    role: str
     csrf_token: str
+
+
+class PasswordChange(Strict):
+    current_password: str = Field(min_length=1, max_length=256)
+    new_password: str = Field(min_length=1, max_length=256)
+    """At least 12 characters, not whitespace only, not the username, not a common one."""
+
+
+class UserCreate(Strict):
+    username: str = Field(min_length=2, max_length=32)
+    """A lowercase letter, then lowercase letters, digits, ``_.-`` (2-32 characters)."""
+    password: str = Field(min_length=1, max_length=256)
+    """The rules of :class:`PasswordChange`."""
+    role: Literal["administrator", "experimenter", "analyst"] = "experimenter"
+
+
+class UserUpdate(Strict):
+    role: Literal["administrator", "experimenter", "analyst"] | None = None
+    active: bool | None = None
+    """False disables the account and ends its logins."""
+    password: str | None = Field(default=None, min_length=1, max_length=256)
+    """A new password set by an administrator (the rules of :class:`PasswordChange`)."""
+
+
+class UserPublic(BaseModel):
+    username: str
+    role: str
+    active: bool
+    created_at: str
 
 
 class TabletCodePublic(BaseModel):

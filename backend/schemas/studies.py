@@ -14,7 +14,7 @@ class StudyCreate(Strict):
     name: str = Field(min_length=1, max_length=200)
     protocol: str = Field(default="oudshoorn2018", min_length=1, max_length=100)
     """A shipped protocol name (see ``GET /api/protocols``)."""
-    protocol_yaml: str | None = Field(default=None, max_length=100_000)
+    protocol_yaml: str | None = Field(default=None, max_length=262_144)
     """A protocol file's text instead of a shipped name (validated like a shipped one)."""
     description: str = Field(default="", max_length=5000)
 

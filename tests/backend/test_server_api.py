@@ -656,12 +656,12 @@ def test_serve_defaults_to_loopback_8000() -> None:
 
 def test_repeated_failed_logins_are_429(tmp_path: Path) -> None:
     with TestClient(create_app(make_settings(tmp_path / "d"))) as client:
-        for _ in range(10):
+        for _ in range(5):
             bad = client.post("/api/auth/login", json={"username": "admin", "password": "guess"})
             assert bad.status_code == 401
         locked = client.post("/api/auth/login", json={"username": "admin", "password": PASSWORD})
-        assert locked.status_code == 429
-        for _ in range(10):
+        assert locked.status_code == 429 and int(locked.headers["Retry-After"]) >= 1
+        for _ in range(5):
             client.post("/api/tablet/pair", json={"code": "AAAAAA"})
         assert client.post("/api/tablet/pair", json={"code": "AAAAAA"}).status_code == 429
 

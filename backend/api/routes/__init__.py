@@ -17,6 +17,7 @@ from backend.api.routes import (
     studies,
     tablet,
     trials,
+    users,
 )
 
 ROUTERS = [
@@ -34,4 +35,5 @@ ROUTERS = [
     exports.router,
     power.router,
     display.router,
+    users.router,
 ]

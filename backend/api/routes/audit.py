@@ -8,7 +8,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query
 from sqlalchemy import select
 
-from backend.api.deps import ExperimenterDep, SessionDep
+from backend.api.deps import AdminDep, SessionDep
 from backend.models import AuditEntry
 
 router = APIRouter(prefix="/audit", tags=["audit"])
@@ -16,7 +16,7 @@ router = APIRouter(prefix="/audit", tags=["audit"])
 
 @router.get("")
 def list_audit(
-    who: ExperimenterDep,
+    who: AdminDep,
     db: SessionDep,
     limit: int = Query(default=200, ge=1, le=5000),
     actor: str | None = Query(default=None, max_length=96, description="part of the actor"),

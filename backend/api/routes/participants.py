@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from backend import sessions
-from backend.api.deps import ExperimenterDep, SessionDep
+from backend.api.deps import ExperimenterDep, ReaderDep, SessionDep
 from backend.api.routes.studies import get_study
 from backend.errors import NotFoundError
 from backend.models import Participant
@@ -39,9 +39,7 @@ def participant_public(participant: Participant) -> ParticipantPublic:
 
 
 @router.get("/studies/{study_id}/participants")
-def list_participants(
-    study_id: int, who: ExperimenterDep, db: SessionDep
-) -> list[ParticipantPublic]:
+def list_participants(study_id: int, who: ReaderDep, db: SessionDep) -> list[ParticipantPublic]:
     """Participants of a study with sequence and progress."""
     study = get_study(db, study_id)
     return [participant_public(p) for p in sorted(study.participants, key=lambda p: p.id)]

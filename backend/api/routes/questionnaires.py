@@ -7,14 +7,14 @@ from typing import Any
 from fastapi import APIRouter
 
 from backend import questionnaires
-from backend.api.deps import ExperimenterDep
+from backend.api.deps import ReaderDep
 from backend.errors import NotFoundError
 
 router = APIRouter(prefix="/questionnaires", tags=["questionnaires"])
 
 
 @router.get("/{name}")
-def definition(name: str, who: ExperimenterDep, weighted: bool = False) -> dict[str, Any]:
+def definition(name: str, who: ReaderDep, weighted: bool = False) -> dict[str, Any]:
     """The items, prompts, anchors and accepted answers of a questionnaire."""
     if name not in questionnaires.NAMES:
         raise NotFoundError(f"unknown questionnaire {name!r}")

@@ -9,7 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import StreamingResponse
 
-from backend.api.deps import ExperimenterDep, LabDep, SessionDep
+from backend.api.deps import ExperimenterDep, ExperimenterNowDep, LabDep, SessionDep
 from backend.api.routes.alerts import open_alerts
 
 router = APIRouter(prefix="/rig", tags=["rig"])
@@ -42,9 +42,12 @@ async def stream(request: Request, who: ExperimenterDep, lab: LabDep) -> Streami
 
 
 @router.post("/estop", status_code=202)
-def estop(who: ExperimenterDep, lab: LabDep) -> dict[str, str]:
-    """Emergency stop: guidance torque to zero and the trial aborted, at once."""
-    lab.command("estop", who.actor)
+async def estop(who: ExperimenterNowDep, request: Request) -> dict[str, str]:
+    """Emergency stop: guidance torque to zero and the trial aborted, at once.
+
+    Checked and published on the event loop itself (no request-pool thread), so it answers
+    while that pool is busy; the audit entry and the alert are written right after."""
+    request.app.state.lab.estop_now(who.actor)
     return {"status": "estop sent"}
 
 

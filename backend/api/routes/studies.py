@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict
 from typing import Any
 
@@ -10,9 +11,9 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from backend import sessions
-from backend.api.deps import ExperimenterDep, SessionDep
+from backend.api.deps import ExperimenterDep, ReaderDep, SessionDep
 from backend.audit import audit
-from backend.errors import ConflictError, NotFoundError
+from backend.errors import ConflictError, InputError, NotFoundError
 from backend.models import Study
 from backend.schemas.studies import (
     ArchiveSet,
@@ -23,9 +24,18 @@ from backend.schemas.studies import (
     StudyDetail,
     StudyPublic,
 )
-from protocols import available_protocols, load_protocol, protocol_from_text
+from protocols import (
+    MAX_PROTOCOL_BYTES,
+    ProtocolError,
+    available_protocols,
+    load_protocol,
+    protocol_from_text,
+)
 
 router = APIRouter(tags=["studies"])
+
+MAX_SNAPSHOT_BYTES = 2 * MAX_PROTOCOL_BYTES
+"""Largest protocol snapshot stored with a study [bytes of JSON]."""
 
 
 def _public(study: Study) -> StudyPublic:
@@ -51,7 +61,7 @@ def get_study(db, study_id: int) -> Study:
 
 
 @router.get("/protocols")
-def list_protocols(who: ExperimenterDep) -> list[ProtocolPublic]:
+def list_protocols(who: ReaderDep) -> list[ProtocolPublic]:
     """The shipped study protocols."""
     out = []
     for name in available_protocols():
@@ -92,7 +102,7 @@ def shipped_protocol_design(name: str, who: ExperimenterDep) -> dict[str, Any]:
 
 
 @router.get("/studies")
-def list_studies(who: ExperimenterDep, db: SessionDep) -> list[StudyPublic]:
+def list_studies(who: ReaderDep, db: SessionDep) -> list[StudyPublic]:
     """All studies."""
     return [_public(s) for s in db.scalars(select(Study).order_by(Study.id))]
 
@@ -101,15 +111,23 @@ def list_studies(who: ExperimenterDep, db: SessionDep) -> list[StudyPublic]:
 def create_study(body: StudyCreate, who: ExperimenterDep, db: SessionDep) -> StudyDetail:
     """Create a study; the protocol is validated and a snapshot of it kept with the study."""
     if body.protocol_yaml is not None:
-        protocol = protocol_from_text(body.protocol_yaml)
+        try:
+            protocol = protocol_from_text(body.protocol_yaml, source="protocol_yaml")
+        except ProtocolError as error:
+            raise InputError(str(error)) from error
     elif body.protocol in available_protocols():
         protocol = load_protocol(body.protocol)
     else:
         raise NotFoundError(f"no shipped protocol {body.protocol!r}")
+    snapshot = protocol.model_dump(mode="json")
+    if len(json.dumps(snapshot)) > MAX_SNAPSHOT_BYTES:
+        raise InputError(
+            f"protocol_yaml: the protocol's snapshot exceeds {MAX_SNAPSHOT_BYTES} bytes"
+        )
     study = Study(
         name=body.name,
         protocol_name=protocol.name,
-        protocol_snapshot=protocol.model_dump(mode="json"),
+        protocol_snapshot=snapshot,
         description=body.description,
         created_by=who.username,
     )
@@ -144,7 +162,7 @@ def _detail(db, study: Study) -> StudyDetail:
 
 
 @router.get("/studies/{study_id}")
-def read_study(study_id: int, who: ExperimenterDep, db: SessionDep) -> StudyDetail:
+def read_study(study_id: int, who: ReaderDep, db: SessionDep) -> StudyDetail:
     """A study with its sequences and how many participants count on each."""
     return _detail(db, get_study(db, study_id))
 

@@ -26,12 +26,18 @@ router = APIRouter(prefix="/tablet", tags=["tablet"])
 
 @router.post("/pair")
 def pair(body: TabletPairRequest, request: Request, db: SessionDep) -> TabletPairPublic:
-    """Exchange the experimenter's one-time code for this tablet's bearer token (ten wrong
-    codes from one address within a minute lock it out for that minute: 429)."""
-    limiter = request.app.state.limiter
+    """Exchange the experimenter's one-time code for this tablet's bearer token (after five
+    wrong codes from one address, one at a time with a doubling wait: 429 + Retry-After)."""
+    throttle: auth.LoginThrottle = request.app.state.pairing_throttle
     client = f"pair:{request.client.host if request.client else 'unknown'}"
-    if limiter.blocked(client):
-        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, "too many wrong codes; wait")
+    try:
+        reservation = throttle.reserve(client)
+    except auth.ThrottledError as error:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            "too many wrong codes; wait",
+            headers={"Retry-After": error.retry_after_header},
+        ) from error
     code_hash = auth.hash_token(auth.normalise_tablet_code(body.code))
     pairing = db.scalar(select(TabletPairing).where(TabletPairing.code_hash == code_hash))
     if (
@@ -39,11 +45,13 @@ def pair(body: TabletPairRequest, request: Request, db: SessionDep) -> TabletPai
         or pairing.revoked
         or pairing.paired_at is not None
         or pairing.code_expires_at <= utcnow()
+        or pairing.session.state != "active"
     ):
-        limiter.failed(client)
+        throttle.settle(reservation, success=False)
         audit(db, "tablet:unpaired", "tablet.pair_failed")
         db.commit()
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown, used or expired code")
+    throttle.settle(reservation, success=True)
     token = secrets.token_urlsafe(32)
     pairing.token_hash = auth.hash_token(token)
     pairing.paired_at = utcnow()

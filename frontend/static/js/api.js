@@ -66,6 +66,19 @@ export async function download(method, url, fallbackName) {
   setTimeout(() => URL.revokeObjectURL(link.href), 10000);
 }
 
+/** POST `body` as JSON and return an object URL of the answer (e.g. an image drawn from
+ * text that must not appear in a URL, like the tablet pairing link's QR code). */
+export async function blobUrl(url, body) {
+  const response = await fetch(url, {
+    method: "POST",
+    headers: { "Content-Type": "application/json", "X-CSRF-Token": csrfMeta ? csrfMeta.content : "" },
+    credentials: "same-origin",
+    body: JSON.stringify(body),
+  });
+  if (!response.ok) throw new ApiError(response.status, response.statusText);
+  return URL.createObjectURL(await response.blob());
+}
+
 /** `el("td", {class: "num"}, "3.0")`: a small DOM builder (text is never parsed as HTML). */
 export function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);

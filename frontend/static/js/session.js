@@ -1,6 +1,6 @@
 // steerlab: the session page — what happens now and next, the rig controls, live readouts,
 // the break timer, tablet pairing, the drive list, rig health and the 3D view.
-import { api, el, every, fmt } from "/static/js/api.js";
+import { api, blobUrl, el, every, fmt } from "/static/js/api.js";
 import { beep, setDerivedAlerts, setStoredAlerts } from "/static/js/console.js";
 import { healthAlerts, level, NODES, rateText, supervisedServices } from "/static/js/health.js";
 
@@ -383,8 +383,11 @@ $("btn-pair").addEventListener("click", async () => {
     const unreachable = root.dataset.loopbackOnly !== "true" ? null : el("div", { class: "small stale-note", id: "pair-loopback" },
       "This server listens on this computer only (127.0.0.1): a tablet elsewhere cannot reach it. Start it with --host 0.0.0.0 to pair a tablet over the lab network.");
     const expires = new Date(pairing.expires_at);
+    // the QR image is drawn from a POST body: the code stays out of URLs and access logs
+    const qr = el("img", { alt: "QR code of the pairing link", id: "pair-qr" });
+    blobUrl("/console/qr.svg", { text: link }).then((src) => { qr.src = src; }, (err) => console.warn(err));
     $("pair-block").replaceChildren(el("div", { class: "pair-block" },
-      el("img", { src: `/console/qr.svg?text=${encodeURIComponent(link)}`, alt: "QR code of the pairing link" }),
+      qr,
       el("div", {},
         el("div", { class: "small muted" }, "Type this code on the tablet"),
         el("div", { class: "pair-code", id: "pair-code" }, pairing.code),
