@@ -6,8 +6,8 @@ start, half-written telemetry is recovered, and the server joins the rig's zenoh
 Every route lives under ``/api``; ``GET /api/health``, the login and the tablet's pairing
 are the only ones open without a login.
 
-Abuse: request bodies are capped (``server.max_body_bytes``, protocols
-``server.max_protocol_bytes``; 413 before reading more), validation errors name the field
+Abuse: request bodies are capped (``server.max_body_bytes``; the protocol upload at
+``protocols.MAX_PROTOCOL_BYTES``; 413 before reading more), validation errors name the field
 and the rule but never echo the input, unexpected ``ValueError`` text stays in the log,
 refused requests (403, 429) are counted into the audit log once a minute, and HTTPS
 responses carry HSTS.
@@ -27,7 +27,6 @@ from fastapi.responses import JSONResponse
 
 from backend.core.config import Settings, get_settings
 from backend.errors import ConflictError, ForbiddenError, InputError, NotFoundError
-from backend.limits import BodyLimit
 from backend.questionnaires import AnswerError
 
 __all__ = ["create_app"]
@@ -111,6 +110,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Studies, counterbalanced protocol, questionnaires, trial recording.",
         lifespan=lifespan,
         docs_url="/api/docs" if settings.server.api_docs else None,
+        max_body_size=settings.server.max_body_bytes,
         openapi_url="/api/openapi.json",
         redoc_url=None,
     )
@@ -143,12 +143,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             response.headers.setdefault("Cache-Control", "no-store")
         return response
 
-    # outermost: a body too large is refused before any route or middleware reads it
-    app.add_middleware(
-        BodyLimit,
-        default=settings.server.max_body_bytes,
-        paths={("POST", "/api/studies"): settings.server.max_protocol_bytes + 16_384},
-    )
     return app
 
 

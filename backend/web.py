@@ -292,6 +292,22 @@ def tablet_status(session_id: int, login: RunLoginDep, db: DbDep) -> dict[str, A
     }
 
 
+@router.get("/tls/lab-ca.pem")
+def lab_ca_certificate(request: Request) -> Response:
+    """The lab's CA certificate (public), for a tablet to trust once (HTTPS on the lab
+    network, ``backend.tls``); 404 when the server does not use the generated one."""
+    from backend.tls import CA_FILE, TLS_DIR
+
+    path = request.app.state.settings.data_dir / TLS_DIR / CA_FILE
+    if not path.is_file():
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "this server uses no lab certificate")
+    return Response(
+        path.read_bytes(),
+        media_type="application/x-x509-ca-cert",
+        headers={"Content-Disposition": 'attachment; filename="steerlab-lab-ca.pem"'},
+    )
+
+
 # -- static files --------------------------------------------------------------------------
 
 

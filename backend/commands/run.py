@@ -5,7 +5,8 @@ and simulated driver by default) as child processes, restarts any that crash, an
 publishes their state as `health/supervisor` so the console shows a restarted node.
 Prints the console URL, the tablet pairing URL and the first-login password (generated
 on the first start when `STEERLAB_ADMIN_PASSWORD` is unset, and kept in
-`<data_dir>/initial-admin-password`, readable only by this user). Ctrl-C stops it all.
+`<data_dir>/initial-admin-password`, readable only by this user, until the first
+administrator login removes it). Ctrl-C stops it all.
 `--services sim,controller` runs only the rig (the docker-compose `rig` service).
 """
 
@@ -13,10 +14,10 @@ from __future__ import annotations
 
 import argparse
 
+from backend.commands.serve import add_tls_arguments
 from backend.commands.sim import add_rig_arguments
 
 SERVICES = ("backend", "viewer", "sim", "controller")
-PASSWORD_FILE = "initial-admin-password"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also run the lab's zenoh router on ENDPOINT (e.g. tls/127.0.0.1:7447) and "
         "connect every service to it as an authenticated client, under the access rules",
     )
+    add_tls_arguments(parser)
 
 
 def parse_services(text: str) -> list[str]:
@@ -50,15 +52,34 @@ def parse_services(text: str) -> list[str]:
     return [name for name in SERVICES if name in services]
 
 
+def accounts_exist(settings) -> bool:
+    """Whether the lab's database holds an account already (then no first password)."""
+    from sqlalchemy import inspect, text
+
+    from backend.db import make_engine
+
+    engine = make_engine(settings.resolved_database_url)
+    try:
+        if not inspect(engine).has_table("experimenters"):
+            return False
+        with engine.connect() as connection:
+            row = connection.execute(text("SELECT 1 FROM experimenters LIMIT 1")).first()
+            return row is not None
+    finally:
+        engine.dispose()
+
+
 def first_login_password(data_dir) -> tuple[str, bool]:
     """The admin password for the first start: (password, newly generated)."""
     import os
     import secrets
 
-    path = data_dir / PASSWORD_FILE
+    from backend.auth import INITIAL_PASSWORD_FILE
+
+    path = data_dir / INITIAL_PASSWORD_FILE
     if path.is_file():
         return path.read_text().strip(), False
-    password = secrets.token_urlsafe(12)
+    password = secrets.token_urlsafe(16)
     data_dir.mkdir(parents=True, exist_ok=True)
     descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(descriptor, "w") as handle:
@@ -96,6 +117,8 @@ def build_services(args: argparse.Namespace, settings, password: str | None):
                 str(access_log),
                 *rig_options,
             )
+            if args.tls:
+                argv = (*argv, "--tls" if args.tls == "on" else "--no-tls")
             specs.append(ServiceSpec("backend", argv, env))
         elif name == "viewer":
             if settings.viewer.enabled:
@@ -126,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from backend.commands.sim import rig_settings, zenoh_config
+    from backend.core.config import tls_enabled
     from backend.core.setting_checks import run_setting_problems
     from backend.supervisor import Supervisor
     from controller.messages import Health
@@ -148,13 +172,22 @@ def run(args: argparse.Namespace) -> int:
         return 2
     password = None
     if "backend" in services:
+        from backend.auth import INITIAL_PASSWORD_FILE
+
         password = settings.admin_password
         generated = False
-        if not password:
+        password_file = settings.data_dir / INITIAL_PASSWORD_FILE
+        if not password and (password_file.is_file() or not accounts_exist(settings)):
             password, generated = first_login_password(settings.data_dir)
         host = args.host or settings.host
         port = args.port or settings.port
-        base = f"http://{host}:{port}"
+        served = settings.model_copy(update={"host": host})
+        if args.tls:
+            served = served.model_copy(
+                update={"server": served.server.model_copy(update={"tls": args.tls})}
+            )
+        scheme = "https" if tls_enabled(served) else "http"
+        base = f"{scheme}://{host}:{port}"
         print("steerlab lab")
         print(f"  console          {base}/")
         print(f"  tablet pairing   {base}/tablet")
@@ -164,10 +197,13 @@ def run(args: argparse.Namespace) -> int:
                 f"  driver's screens http://{settings.viewer.host}:"
                 f"{settings.viewer.display_port}/display?screen=… (links on /console/rig)"
             )
-        source = "generated now" if generated else f"kept in {settings.data_dir / PASSWORD_FILE}"
         if settings.admin_password:
-            source = "from STEERLAB_ADMIN_PASSWORD"
-        print(f"  first login      admin / {password}   ({source})")
+            print(f"  first login      admin / {password}   (from STEERLAB_ADMIN_PASSWORD)")
+        elif password:
+            source = "generated now" if generated else f"kept in {password_file}"
+            print(f"  first login      admin / {password}   ({source}; removed at first login)")
+        else:
+            print("  accounts         exist already (steerlab user list)")
         print("  stop             Ctrl-C")
 
     import zenoh

@@ -1,4 +1,9 @@
-"""`steerlab serve`: the experiment server (FastAPI under uvicorn), loopback by default."""
+"""`steerlab serve`: the experiment server (FastAPI under uvicorn), loopback by default.
+
+HTTPS (``--tls``, or automatically when serving beyond loopback): the configured
+certificate (``server.tls_cert`` / ``server.tls_key``) or the generated lab certificate
+(``backend.tls``), whose fingerprint and trust instructions are printed at start.
+"""
 
 from __future__ import annotations
 
@@ -35,6 +40,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="write the HTTP access log to FILE instead of the terminal (steerlab run does)",
     )
+    add_tls_arguments(parser)
+
+
+def add_tls_arguments(parser: argparse.ArgumentParser) -> None:
+    tls = parser.add_mutually_exclusive_group()
+    tls.add_argument(
+        "--tls",
+        dest="tls",
+        action="store_const",
+        const="on",
+        default=None,
+        help="serve HTTPS (default: when serving beyond loopback, or a certificate is set)",
+    )
+    tls.add_argument(
+        "--no-tls",
+        dest="tls",
+        action="store_const",
+        const="off",
+        help="plain HTTP even beyond loopback (only behind a TLS proxy)",
+    )
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -63,17 +88,46 @@ def settings_from_args(args: argparse.Namespace):
         zenoh_update["credentials_dir"] = Path(args.data_dir) / "zenoh"
     if zenoh_update:
         update["zenoh"] = settings.zenoh.model_copy(update=zenoh_update)
+    server_update: dict = {}
     if args.no_rig:
-        update["server"] = settings.server.model_copy(update={"rig_link": False})
+        server_update["rig_link"] = False
+    if getattr(args, "tls", None):
+        server_update["tls"] = args.tls
+    if server_update:
+        update["server"] = settings.server.model_copy(update=server_update)
     return settings.model_copy(update=update)
 
 
+def tls_files(settings) -> tuple[str, str] | None:
+    """(certificate, key) to serve HTTPS with, or None for plain HTTP; prints the lab CA's
+    fingerprint and how to trust it when the generated certificate is used."""
+    from backend.core.config import tls_enabled
+
+    if not tls_enabled(settings):
+        return None
+    server = settings.server
+    if server.tls_cert is not None:
+        if server.tls_key is None:
+            raise SystemExit("steerlab serve: server.tls_cert needs server.tls_key")
+        return str(server.tls_cert), str(server.tls_key)
+    from backend.tls import ensure_lab_certificate, trust_instructions
+
+    lab = ensure_lab_certificate(settings.data_dir, settings.host, server.tls_hosts)
+    print(trust_instructions(lab, f"https://{settings.host}:{settings.port}"), flush=True)
+    return str(lab.cert), str(lab.key)
+
+
 def run(args: argparse.Namespace) -> int:
+    import os
+
     import uvicorn
 
     from backend.main import create_app
 
+    os.umask(0o077)  # the generated keys and everything in the data dir: this user only
     settings = settings_from_args(args)
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    tls = tls_files(settings)
     app = create_app(settings)
     uvicorn.run(
         app,
@@ -83,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
         log_config=log_config(args.access_log),
         proxy_headers=False,
         server_header=False,
+        ssl_certfile=tls[0] if tls else None,
+        ssl_keyfile=tls[1] if tls else None,
     )
     return 0
 

@@ -1,4 +1,9 @@
-"""`steerlab user`: experimenter accounts (add, list, password, disable)."""
+"""`steerlab user`: accounts (add, list, passwd, role, disable), each change audited.
+
+Roles: administrator (accounts and everything), experimenter (runs sessions), analyst
+(reads studies and exports only). The audit entries name the operating-system user
+(``cli:<user>``).
+"""
 
 from __future__ import annotations
 
@@ -16,11 +21,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="read the password from standard input instead of prompting",
     )
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    add = sub.add_parser("add", help="add an experimenter account", parents=[common, secret])
+    add = sub.add_parser("add", help="add an account", parents=[common, secret])
     add.add_argument("name")
+    add.add_argument(
+        "--role",
+        choices=["administrator", "experimenter", "analyst"],
+        default="experimenter",
+        help="what the account may do (default experimenter)",
+    )
     sub.add_parser("list", help="list the accounts", parents=[common])
     passwd = sub.add_parser("passwd", help="set a new password", parents=[common, secret])
     passwd.add_argument("name")
+    role = sub.add_parser("role", help="change an account's role", parents=[common])
+    role.add_argument("name")
+    role.add_argument("role", choices=["administrator", "experimenter", "analyst"])
     disable = sub.add_parser(
         "disable", help="disable an account (its logins end)", parents=[common]
     )
@@ -38,12 +52,24 @@ def _password(args: argparse.Namespace) -> str:
     return first
 
 
+def cli_actor() -> str:
+    import getpass
+
+    try:
+        return f"cli:{getpass.getuser()}"
+    except (KeyError, OSError):  # no name for this uid (a container)
+        import os
+
+        return f"cli:uid{os.getuid()}"
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from sqlalchemy import select
 
     from backend import auth
+    from backend.audit import audit
     from backend.core.config import get_settings
     from backend.db import make_engine, make_session_factory, session_scope, upgrade_database
     from backend.models import Experimenter, LoginSession
@@ -58,21 +84,31 @@ def run(args: argparse.Namespace) -> int:
         with session_scope(factory) as db:
             if args.action == "list":
                 for e in db.scalars(select(Experimenter).order_by(Experimenter.username)):
-                    print(f"{e.username}\t{'active' if e.is_active else 'disabled'}")
+                    print(f"{e.username}\t{e.role}\t{'active' if e.is_active else 'disabled'}")
                 return 0
             if args.action == "add":
-                auth.create_experimenter(db, args.name, _password(args))
-                print(f"added experimenter {args.name!r}")
+                auth.create_experimenter(db, args.name, _password(args), args.role)
+                audit(db, cli_actor(), "user.add", f"user:{args.name}", role=args.role)
+                print(f"added {args.role} {args.name!r}")
                 return 0
             experimenter = db.scalar(select(Experimenter).where(Experimenter.username == args.name))
             if experimenter is None:
                 raise ValueError(f"no experimenter {args.name!r}")
+            if args.action == "role":
+                experimenter.role = args.role
+                audit(db, cli_actor(), "user.update", f"user:{args.name}", role=args.role)
+                print(f"role: {args.name!r} is now {args.role}")
+                return 0
             if args.action == "passwd":
                 password = _password(args)
-                auth.check_new_credentials(args.name, password)
+                problem = auth.password_problem(password, args.name)
+                if problem:
+                    raise ValueError(problem)
                 experimenter.password_hash = auth.hash_password(password)
+                audit(db, cli_actor(), "user.update", f"user:{args.name}", credential_reset=True)
             else:
                 experimenter.is_active = False
+                audit(db, cli_actor(), "user.update", f"user:{args.name}", active=False)
             for login in db.scalars(
                 select(LoginSession).where(LoginSession.experimenter_id == experimenter.id)
             ):

@@ -67,8 +67,6 @@ class ServerSettings(BaseModel):
     """Password checks admitted at once (running or waiting); beyond: 429 + Retry-After."""
     max_body_bytes: int = Field(default=1_048_576, ge=1024)
     """Largest request body [bytes]; larger ones are refused with 413 before reading."""
-    max_protocol_bytes: int = Field(default=262_144, ge=1024)
-    """Largest protocol text (an uploaded study protocol) [bytes]."""
     export_keep_days: float = Field(default=7.0, gt=0.0)
     """Export bundles are deleted after download, and left-overs after this many days [d]."""
     api_docs: bool = False
@@ -77,6 +75,9 @@ class ServerSettings(BaseModel):
     """PEM certificate chain for HTTPS; with `tls_key`. Unset: see `tls`."""
     tls_key: Path | None = None
     """PEM private key of `tls_cert` (keep it 0600)."""
+    tls_hosts: list[str] = Field(default_factory=list)
+    """Extra names or addresses the generated server certificate covers (e.g. the lab PC's
+    address as tablets reach it, when the host name does not resolve to it)."""
     tls: Literal["auto", "on", "off"] = "auto"
     """HTTPS: on (the given or the generated lab certificate), off (plain HTTP), or auto:
     on when serving beyond loopback or when a certificate is given, else off."""
