@@ -55,6 +55,10 @@ ROUTES: dict[tuple[str, str], frozenset[str] | str] = {
     ("POST", "/api/sessions/{session_id}/responses"): RUNS,
     ("GET", "/api/sessions/{session_id}/responses"): RUNS,
     ("POST", "/api/sessions/{session_id}/tablet-code"): RUNS,
+    ("POST", "/api/sessions/{session_id}/tablet/unpair"): RUNS,
+    ("POST", "/api/sessions/{session_id}/stop-rule/confirm"): RUNS,
+    ("POST", "/api/sessions/{session_id}/stop-rule/override"): RUNS,
+    ("POST", "/api/sessions/{session_id}/resume"): ADMIN,
     ("POST", "/api/trials/{trial_id}/start"): RUNS,
     ("POST", "/api/trials/{trial_id}/stop"): RUNS,
     ("POST", "/api/trials/{trial_id}/abort"): RUNS,
@@ -255,7 +259,7 @@ def test_administrators_manage_accounts_and_roles(app, clients) -> None:
 
 
 def test_migration_gives_existing_accounts_a_role(tmp_path: Path) -> None:
-    """A database of the first schema (every account could do everything): after the
+    """A database before roles (every account could do everything): after the
     upgrade admin is an administrator, the others experimenters, and the old audit rows
     are chained."""
     from sqlalchemy import text
@@ -264,7 +268,7 @@ def test_migration_gives_existing_accounts_a_role(tmp_path: Path) -> None:
     from backend.db import make_engine, make_session_factory, upgrade_database
 
     engine = make_engine(f"sqlite:///{tmp_path / 'old.sqlite'}")
-    upgrade_database(engine, "0001")
+    upgrade_database(engine, "0002")
     with engine.begin() as connection:
         for name in ("admin", "jdoe"):
             connection.execute(

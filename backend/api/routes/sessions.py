@@ -10,10 +10,10 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from backend import auth, sessions
-from backend.api.deps import ExperimenterDep, LabDep, SessionDep, SettingsDep
+from backend.api.deps import AdminDep, ExperimenterDep, LabDep, SessionDep, SettingsDep
 from backend.audit import audit
 from backend.db import utcnow
-from backend.errors import ConflictError, ForbiddenError
+from backend.errors import ConflictError
 from backend.models import ParticipantSession, QuestionnaireResponse, TabletPairing
 from backend.schemas.auth import TabletCodePublic
 from backend.schemas.responses import ResponseCreate, ResponsePublic
@@ -117,18 +117,10 @@ def override_stop_rule(
     return sessions.session_view(ps)
 
 
-ADMINISTRATOR = "admin"
-"""The account that may resume a stopped session: the first one, made on first start."""
-
-
 @router.post("/{session_id}/resume")
-def resume(
-    session_id: int, body: ReasonCreate, who: ExperimenterDep, db: SessionDep
-) -> dict[str, Any]:
-    """Resume a stopped session where it stopped (administrator only; the reason is
+def resume(session_id: int, body: ReasonCreate, who: AdminDep, db: SessionDep) -> dict[str, Any]:
+    """Resume a stopped session where it stopped (administrators only; the reason is
     audited)."""
-    if who.username != ADMINISTRATOR:
-        raise ForbiddenError("only the administrator (admin) may resume a stopped session")
     ps = sessions.get_session(db, session_id)
     sessions.resume_session(db, ps, body.reason, who.actor)
     db.commit()
