@@ -673,6 +673,7 @@ def statistics_wide(
         raise HTTPException(status.HTTP_409_CONFLICT, str(error)) from error
     book = interchange.codebook({"wide.csv": wide}, columns)
     name = f"study{study_id}_wide_{query.section}.{fmt}"
+    _audit_download(db, login, study_id, name)
     if fmt == "csv":
         body, media = wide.to_csv(index=False).encode(), "text/csv"
     elif fmt == "codebook.csv":

@@ -96,6 +96,7 @@ ROUTES: dict[tuple[str, str], frozenset[str] | str] = {
     ("GET", "/console/studies/{study_id}/statistics/data"): EVERYONE,
     ("GET", "/console/studies/{study_id}/statistics/table1.{fmt}"): EVERYONE,
     ("GET", "/console/studies/{study_id}/statistics/measures.csv"): EVERYONE,
+    ("GET", "/console/studies/{study_id}/statistics/wide.{fmt}"): EVERYONE,
     ("GET", "/console/studies/{study_id}/statistics/{name}.svg"): EVERYONE,
 }
 
