@@ -59,6 +59,7 @@ MAX_SEQUENCES = 5040
 """Most counterbalanced sequences (condition orders × width orders) a protocol may make."""
 Name = Annotated[str, Field(max_length=32)]
 
+
 class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
