@@ -162,7 +162,7 @@ def test_one_participant_through_the_lab(lab, browser, screenshots):
     code = console.locator("#pair-code").inner_text().strip()
     assert re.fullmatch(r"[A-Z2-9]{6}", code)
     qr = console.locator(".pair-block img")
-    expect(qr).to_have_attribute("src", re.compile("qr.svg"))
+    expect(qr).to_have_attribute("src", re.compile("^blob:"))  # drawn from a POST body
     console.wait_for_function(
         "img => img.complete && img.naturalWidth > 100", arg=qr.element_handle()
     )
