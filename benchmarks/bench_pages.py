@@ -61,10 +61,6 @@ def main(requests: int) -> None:
             "statistics page": (f"/console/studies/{study['id']}/statistics", None),
             "tablet page": ("/tablet", None),
             "static session.js": ("/static/js/session.js", None),
-            "QR code SVG": (
-                "/console/qr.svg?text=http://127.0.0.1:8000/tablet%23code=K7Q2MX",
-                None,
-            ),
             "session JSON (page poll)": (f"/api/sessions/{session}", None),
             "rig live JSON (page poll)": ("/api/rig/live", None),
             "tablet status (page poll)": (f"/console/sessions/{session}/tablet", None),

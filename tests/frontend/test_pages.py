@@ -23,7 +23,6 @@ CONSOLE_PAGES = [
     "/console/studies/1/statistics/figure3.svg",
     "/console/studies/1/statistics/table1.csv",
     "/console/studies/1/statistics/measures.csv",
-    "/console/qr.svg?text=hello",
 ]
 
 
@@ -161,19 +160,22 @@ def test_static_route_never_leaves_the_static_folder(client, path):
 
 
 def test_qr_code_encodes_the_link(client, logged_in):
-    response = client.get(
+    """POSTed, so the pairing code in the link never lands in a URL or an access log."""
+    response = client.post(
         "/console/qr.svg",
-        params={"text": "http://lab/tablet#code=ABC234"},
-        headers=logged_in["headers"],
+        json={"text": "http://lab/tablet#code=ABC234"},
+        headers={**logged_in["headers"], "X-CSRF-Token": logged_in["csrf"]},
     )
     assert response.status_code == 200
     assert response.headers["content-type"] == "image/svg+xml"
     assert response.text.lstrip().startswith("<?xml") or "<svg" in response.text[:200]
     assert 'xmlns="http://www.w3.org/2000/svg"' in response.text
-    too_long = client.get(
-        "/console/qr.svg", params={"text": "x" * 401}, headers=logged_in["headers"]
+    too_long = client.post(
+        "/console/qr.svg",
+        json={"text": "x" * 401},
+        headers={**logged_in["headers"], "X-CSRF-Token": logged_in["csrf"]},
     )
-    assert too_long.status_code == 422
+    assert too_long.status_code == 422 and "x" * 401 not in too_long.text
 
 
 def test_statistics_data_of_a_study_without_drives(client, logged_in):
