@@ -56,7 +56,8 @@ services:
       - steerlab-data:/data
       - zenoh-credentials:/credentials:ro
     healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=3)"]
+      # served beyond loopback, so HTTPS with the lab certificate (liveness only, inside the container)
+      test: ["CMD", "python", "-c", "import ssl, urllib.request; urllib.request.urlopen('https://127.0.0.1:8000/api/health', timeout=3, context=ssl._create_unverified_context())"]
       interval: 10s
       timeout: 5s
       retries: 5

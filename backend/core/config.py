@@ -155,11 +155,12 @@ class Settings(BaseSettings):
     @field_validator("admin_password")
     @classmethod
     def _admin_password_rule(cls, value: str | None) -> str | None:
-        # the same rule as every experimenter password, checked before anything starts
-        from backend.auth import MIN_PASSWORD_LENGTH
+        # the same rule as every new account's password, checked before anything starts
+        from backend.auth import password_problem
 
-        if value and len(value) < MIN_PASSWORD_LENGTH:
-            raise ValueError(f"must have at least {MIN_PASSWORD_LENGTH} characters")
+        problem = password_problem(value, "admin") if value else None
+        if problem:
+            raise ValueError(problem)
         return value
 
     @model_validator(mode="after")
