@@ -8,8 +8,8 @@ and the defences of the login against floods and guessing.
   new password needs :data:`MIN_PASSWORD_LENGTH` characters, may not be whitespace only, the
   username or a common password (:func:`password_problem`); older accounts keep working
   and are told at login.
-- Password checks run in a :class:`VerifyPool` of their own (few threads at lowered CPU
-  priority, a global cap on admitted checks), never in the request pool, so a login flood
+- Password checks run in a :class:`VerifyPool` of their own (few threads, optionally at a
+  lower CPU priority, a global cap on admitted checks), never in the request pool, so a login flood
   cannot starve health, the rig's live state or the emergency stop.
 - :class:`LoginThrottle` reserves an attempt per address and per account *before* the slow
   check (so parallel attempts cannot race past it) and backs off exponentially after
@@ -395,11 +395,12 @@ class VerifyPool:
     """Slow password work (argon2) on ``workers`` threads of its own, never the request pool.
 
     At most ``capacity`` calls are admitted at once (running or queued); beyond that
-    :meth:`run` raises :class:`PoolFullError` at once. The threads run at ``nice`` (Linux: per
-    thread, inherited by argon2's lane threads), so the server's other work keeps its CPU.
+    :meth:`run` raises :class:`PoolFullError` at once. With ``nice`` > 0 the threads run at
+    that niceness (Linux: per thread, inherited by argon2's lane threads), so other work on
+    the PC (the rig nodes) keeps its CPU.
     """
 
-    def __init__(self, workers: int = 1, capacity: int = 8, nice: int = 10) -> None:
+    def __init__(self, workers: int = 1, capacity: int = 8, nice: int = 0) -> None:
         self.workers = workers
         self.capacity = capacity
         self._nice = nice

@@ -66,7 +66,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.login_throttle = auth.LoginThrottle()
         app.state.pairing_throttle = auth.LoginThrottle()
         app.state.verify_pool = auth.VerifyPool(
-            settings.server.login_workers, settings.server.login_capacity
+            settings.server.login_workers,
+            settings.server.login_capacity,
+            nice=settings.server.login_nice,
         )
         app.state.refusals = RefusalCounter()
         stop = threading.Event()

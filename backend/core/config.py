@@ -65,6 +65,9 @@ class ServerSettings(BaseModel):
     """Threads checking passwords (argon2, ~0.4 s each), apart from the request pool."""
     login_capacity: int = Field(default=8, ge=1, le=1000)
     """Password checks admitted at once (running or waiting); beyond: 429 + Retry-After."""
+    login_nice: int = Field(default=0, ge=0, le=19)
+    """CPU niceness of the password-check threads (Linux); raise it (e.g. 10) on a PC that
+    also runs the rig nodes, so a login flood never takes their CPU."""
     max_body_bytes: int = Field(default=1_048_576, ge=1024)
     """Largest request body [bytes]; larger ones are refused with 413 before reading."""
     export_keep_days: float = Field(default=7.0, gt=0.0)
