@@ -232,7 +232,7 @@ def statistics_page(study_id: int, request: Request, login: LoginDep) -> Respons
 
 
 @router.get("/console/studies/{study_id}/plan")
-def plan_page(study_id: int, request: Request, login: LoginDep) -> Response:
+def plan_page(study_id: int, request: Request, login: RunLoginDep) -> Response:
     return _page(request, "plan.html", login, study_id=study_id)
 
 

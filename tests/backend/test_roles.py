@@ -78,6 +78,13 @@ ROUTES: dict[tuple[str, str], frozenset[str] | str] = {
     ("GET", "/api/studies/{study_id}/trials.csv"): EVERYONE,
     ("GET", "/api/studies/{study_id}/answers.csv"): EVERYONE,
     ("POST", "/api/studies/{study_id}/export"): EVERYONE,
+    ("POST", "/api/studies/{study_id}/power"): RUNS,
+    ("GET", "/api/studies/{study_id}/power"): RUNS,
+    ("GET", "/api/power/{job_id}"): RUNS,
+    ("DELETE", "/api/power/{job_id}"): RUNS,
+    ("GET", "/api/power/{job_id}/files/{name:path}"): RUNS,
+    ("GET", "/api/display"): RUNS,
+    ("PUT", "/api/display"): RUNS,
     ("GET", "/api/users"): ADMIN,
     ("POST", "/api/users"): ADMIN,
     ("PATCH", "/api/users/{username}"): ADMIN,
@@ -90,6 +97,7 @@ ROUTES: dict[tuple[str, str], frozenset[str] | str] = {
     ("GET", "/console/studies/{study_id}"): EVERYONE,
     ("GET", "/console/sessions/{session_id}"): RUNS,
     ("GET", "/console/rig"): RUNS,
+    ("GET", "/console/studies/{study_id}/plan"): RUNS,
     ("GET", "/console/studies/{study_id}/statistics"): EVERYONE,
     ("POST", "/console/qr.svg"): RUNS,
     ("GET", "/console/sessions/{session_id}/tablet"): RUNS,
@@ -110,6 +118,8 @@ PATH_VALUES = {
     "username": "nobody",
     "fmt": "csv",
     "path:path": "steerlab.css",
+    "name:path": "report.csv",
+    "job_id": "999999",
 }
 NEVER_CALLED_WHEN_ALLOWED = {("GET", "/api/rig/stream"), ("POST", "/api/auth/logout")}
 """The stream never ends, the logout would end the test's login: their admission is shown
