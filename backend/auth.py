@@ -363,25 +363,22 @@ class LoginThrottle:
     def _evict(self, now: float) -> None:
         if len(self._records) <= self.max_keys:
             return
-        for key in [
-            k
-            for k, r in self._records.items()
-            if not r.pending and r.blocked_until <= now and now - r.touched > self.forget_after
-        ]:
-            del self._records[key]
+        self._drop_idle(now)
         while len(self._records) > self.max_keys:
             self._records.popitem(last=False)  # least recently used
 
     def forget_idle(self) -> None:
         """Drop every key idle for ``forget_after`` seconds with no wait pending."""
         with self._lock:
-            now = self._clock()
-            for key in [
-                k
-                for k, r in self._records.items()
-                if not r.pending and r.blocked_until <= now and now - r.touched > self.forget_after
-            ]:
-                del self._records[key]
+            self._drop_idle(self._clock())
+
+    def _drop_idle(self, now: float) -> None:
+        for key in [
+            k
+            for k, r in self._records.items()
+            if not r.pending and r.blocked_until <= now and now - r.touched > self.forget_after
+        ]:
+            del self._records[key]
 
 
 class PoolFullError(Exception):
