@@ -222,7 +222,9 @@ def run_trajectory(run_id: int, request: Request, login: LoginDep, db: DbDep) ->
 
 
 @router.get("/console/audit")
-def audit_page(request: Request, login: LoginDep) -> Response:
+def audit_page(
+    request: Request, login: Annotated[LoginSession, Depends(page_login(auth.ADMINISTRATOR))]
+) -> Response:
     return _page(request, "audit.html", login, page="audit")
 
 

@@ -85,6 +85,13 @@ ROUTES: dict[tuple[str, str], frozenset[str] | str] = {
     ("GET", "/api/power/{job_id}/files/{name:path}"): RUNS,
     ("GET", "/api/display"): RUNS,
     ("PUT", "/api/display"): RUNS,
+    ("POST", "/api/protocols/check"): RUNS,
+    ("GET", "/api/protocols/{name}/design"): RUNS,
+    ("POST", "/api/studies/{study_id}/archive"): RUNS,
+    ("PUT", "/api/sessions/{session_id}/demographics"): RUNS,
+    ("POST", "/api/sessions/{session_id}/notes"): RUNS,
+    ("GET", "/console/runs/{run_id}/trajectory.svg"): EVERYONE,
+    ("GET", "/console/audit"): ADMIN,
     ("GET", "/api/users"): ADMIN,
     ("POST", "/api/users"): ADMIN,
     ("PATCH", "/api/users/{username}"): ADMIN,
@@ -120,6 +127,7 @@ PATH_VALUES = {
     "path:path": "steerlab.css",
     "name:path": "report.csv",
     "job_id": "999999",
+    "run_id": "999999",
 }
 NEVER_CALLED_WHEN_ALLOWED = {("GET", "/api/rig/stream"), ("POST", "/api/auth/logout")}
 """The stream never ends, the logout would end the test's login: their admission is shown
@@ -279,7 +287,7 @@ def test_migration_gives_existing_accounts_a_role(tmp_path: Path) -> None:
     from backend.db import make_engine, make_session_factory, upgrade_database
 
     engine = make_engine(f"sqlite:///{tmp_path / 'old.sqlite'}")
-    upgrade_database(engine, "0002")
+    upgrade_database(engine, "0003")
     with engine.begin() as connection:
         for name in ("admin", "jdoe"):
             connection.execute(
