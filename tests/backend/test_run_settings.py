@@ -26,7 +26,8 @@ def steerlab_run(tmp_path: Path, **env: str) -> subprocess.CompletedProcess:
     [
         (
             {"STEERLAB_ADMIN_PASSWORD": "abc123"},
-            "steerlab: bad setting STEERLAB_ADMIN_PASSWORD: must have at least 8 characters",
+            "steerlab: bad setting STEERLAB_ADMIN_PASSWORD: the password needs at least 12 "
+            "characters",
         ),
         (
             {"STEERLAB_SERVER__TRIAL_GRACE": "-1"},

@@ -92,7 +92,9 @@ def test_telemetry_files_carry_their_metadata(study):
     for key in ("participant", "condition", "lane_width", "kind", "seed"):
         assert metadata[key] == row[key]
     assert metadata["protocol"] == "oudshoorn2018"
-    assert metadata["vehicle_width"] == 1.8
+    from controller.vehicle import VehicleParams
+
+    assert metadata["vehicle_width"] == VehicleParams().front_track  # the front track, not 1.8
     assert metadata["software_version"]
     assert metadata["driver"]["limb_stiffness"] > 0
     assert (frame["lane_width"] == row["lane_width"]).all()

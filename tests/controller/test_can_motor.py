@@ -147,7 +147,8 @@ def test_controller_core_flags_a_lost_motor_as_watchdog(rig):
         return VehicleState(seq=seq, t=seq * 0.001, s=seq * 0.036, lateral_offset=1.0,
                             heading_error=0.02, steering_wheel_angle=0.0,
                             speed=36.0, yaw_rate=0.0, road_curvature=0.0,
-                            lane_width=3.0).to_bytes()  # fmt: skip
+                            lane_width=3.0, lateral_velocity=0.0,
+                            course_error=0.02).to_bytes()  # fmt: skip
 
     seq = 0
     for _ in range(50):

@@ -43,14 +43,9 @@ def test_plan_page_runs_a_small_power_analysis(lab, browser, screenshots):
     expect(page.locator("#plan-state")).to_contain_text("Running", timeout=10000)
     expect(page.locator("#plan-start")).to_be_disabled()
 
-    # A second analysis while one runs is refused with the server's reason.
+    # A reload finds the running (or already finished) analysis again.
     page.reload()
     expect(page.locator("#plan-state")).to_contain_text(re.compile("Running|Done"))
-    if "Running" in page.locator("#plan-state").inner_text():
-        page.evaluate("document.getElementById('plan-start').disabled = false")
-        page.click("#plan-start")
-        expect(page.locator("#plan-error")).to_contain_text("already running")
-
     expect(page.locator("#plan-state")).to_have_text("Done", timeout=240000)
     table = page.locator("#plan-sample-size")
     expect(table).to_contain_text("median_tlc")

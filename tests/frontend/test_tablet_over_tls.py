@@ -101,10 +101,10 @@ def test_serve_tls_makes_a_lab_ca_and_prints_its_fingerprint(tls_server) -> None
 
 
 @pytest.mark.browser
-def test_a_tablet_pairs_over_https(tls_server) -> None:
+def test_a_tablet_pairs_over_https(tls_server, browser) -> None:
     if not Path(CHROMIUM).exists():
         pytest.skip("Debian's chromium is not installed (make chromium installs it)")
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import expect
 
     url, data, _ = tls_server
     with httpx.Client(
@@ -122,18 +122,19 @@ def test_a_tablet_pairs_over_https(tls_server) -> None:
         ).json()["session_id"]
         code = api.post(f"/api/sessions/{sid}/tablet-code", headers=headers).json()["code"]
     pin = spki_sha256((data / TLS_DIR / CERT_FILE).read_bytes())
-    with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(
-            executable_path=CHROMIUM,
-            headless=True,
-            args=["--no-sandbox", "--disable-gpu", f"--ignore-certificate-errors-spki-list={pin}"],
-        )
-        try:
-            page = browser.new_page()
-            page.set_default_timeout(20000)
-            page.goto(f"{url}/tablet#code={code}")
-            expect(page.locator("#screen")).to_have_attribute("data-screen", "wait")
-            assert page.url.startswith("https://") and "code=" not in page.url
-            assert re.search(r"steerlab", page.title(), re.IGNORECASE)
-        finally:
-            browser.close()
+    # One Playwright per process: launch through the session browser's (conftest `browser`).
+    tls_browser = browser.browser_type.launch(
+        executable_path=CHROMIUM,
+        headless=True,
+        args=["--no-sandbox", "--disable-gpu", f"--ignore-certificate-errors-spki-list={pin}"],
+    )
+    try:
+        page = tls_browser.new_page()
+        page.set_default_timeout(20000)
+        page.goto(f"{url}/tablet#code={code}")
+        # paired: the welcome screen comes first (once per pairing), then "please wait"
+        expect(page.locator("#screen")).to_have_attribute("data-screen", re.compile("welcome|wait"))
+        assert page.url.startswith("https://") and "code=" not in page.url
+        assert re.search(r"steerlab", page.title(), re.IGNORECASE)
+    finally:
+        tls_browser.close()

@@ -292,7 +292,10 @@ def test_burst_of_malformed_messages_during_a_recorded_trial(tmp_path: Path) -> 
             live = api.ok("GET", "/api/rig/live")  # strict JSON despite the NaN health
             assert live["health"]["intruder"]["t"] is None
             assert live["health"]["intruder"]["values"]["nested"] == {"y": None}
-            assert live["rejected_telemetry_batches"] == 3 * 4
+            # The stray well-formed batches carry no run token: refused before the recorder
+            # (or, for the active run's token, by the recorder's own time check).
+            refused = sum(n for k, n in live["refused_messages"].items() if "telemetry" in k)
+            assert live["rejected_telemetry_batches"] + refused == 3 * 4, live
             ctrl = listener.health_values("controller")
             assert ctrl["invalid_inputs"] >= 3, "NaN/inf states were neutralised, not used"
             for node in ("sim", "controller"):

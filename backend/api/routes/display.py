@@ -60,11 +60,11 @@ def _ask_viewer(settings, method: str, body: dict[str, Any] | None = None) -> di
             return json.loads(response.read())
     except urllib.error.HTTPError as error:
         raise HTTPException(
-            status.HTTP_502_BAD_GATEWAY, f"the 3D view refused the change (HTTP {error.code})"
+            status.HTTP_409_CONFLICT, f"the 3D view refused the change (HTTP {error.code})"
         ) from None
     except (urllib.error.URLError, OSError, ValueError):
         raise HTTPException(
-            status.HTTP_503_SERVICE_UNAVAILABLE, "the 3D view (participant screens) does not answer"
+            status.HTTP_409_CONFLICT, "the 3D view (participant screens) does not answer"
         ) from None
 
 

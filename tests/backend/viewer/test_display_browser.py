@@ -202,7 +202,8 @@ SCRIPT = textwrap.dedent(
         return VehicleState(seq=seq, t=t, s=s, lateral_offset=0.2, heading_error=0.01,
                             speed=speed, yaw_rate=speed * float(road.curvature_at(s)),
                             road_curvature=float(road.curvature_at(s)), lane_width=3.0,
-                            steering_wheel_angle=0.0)
+                            steering_wheel_angle=0.0, lateral_velocity=0.0,
+                            course_error=0.01)
 
     with zenoh.open(make_config(settings)) as session:
         states = session.declare_publisher(key(rig, "vehicle/state"))
