@@ -46,7 +46,7 @@ def test_power_jobs_over_http(settings) -> None:
         study = client.post("/api/studies", json={"name": "Power study"}, headers=csrf).json()
         url = f"/api/studies/{study['id']}/power"
         bad = client.post(url, json={**SMALL, "participants": "48:8"}, headers=csrf)
-        assert bad.status_code == 422 and "START:STOP:STEP" in bad.text
+        assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "participants"]
         bad = client.post(url, json={**SMALL, "window": [30, 10]}, headers=csrf)
         assert bad.status_code == 422
         assert client.post(url, json=SMALL).status_code == 403  # no CSRF token
