@@ -25,6 +25,9 @@ from typing import ClassVar
 
 from backend.analysis.measures import PAPER_MEASURES
 
+DRIVER_MODEL = "controller.driver's built-in cohort distributions (not yet calibrated, issue 12)"
+"""Where the pool's drivers come from, as the report states it."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--protocol", default="oudshoorn2018", help="protocol name or YAML path")
@@ -114,7 +117,6 @@ def main(
 
     from backend.analysis import power
     from backend.core.environment import environment
-    from controller import driver
     from protocols import load_protocol
 
     protocol = load_protocol(protocol_name)
@@ -136,7 +138,7 @@ def main(
         "protocol": protocol.name,
         "pool_participants": int(pool["participant"].nunique()),
         "pool_file": str(pool_csv) if pool_csv else None,
-        "driver_model": getattr(driver, "CALIBRATION_SOURCE", "controller.driver built-in"),
+        "driver_model": DRIVER_MODEL,
         "environment": environment(),
     }
     power.write_report(result, protocol, out_dir)
