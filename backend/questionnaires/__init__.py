@@ -1,8 +1,8 @@
 """Questionnaires of the study: exact definitions, validation of answers, pure scoring.
 
 ``definition(name, weighted=..., language=..., wordings=...)`` returns the wording a tablet
-renders (in English, Dutch or German: ``translations``, with where each wording comes from,
-or a lab's own wording file, ``wordings``);
+renders (in English, Dutch or German: ``translations``, steerlab's bundled wording files
+with where each wording comes from, or a lab's own wording file, ``wordings``);
 ``validate(name, answers, ...)`` checks answers as a whole (raises
 :class:`~backend.questionnaires.base.AnswerError` naming each item and why);
 ``score(name, answers, ...)`` computes scores from validated raw answers.
@@ -14,9 +14,9 @@ from collections.abc import Mapping
 from typing import Any
 
 from backend.questionnaires import nasa_tlx, nausea, van_der_laan
-from backend.questionnaires.base import AnswerError, Item, ItemProblem, Questionnaire
-from backend.questionnaires.translations import LANGUAGES, translate, wording
-from backend.questionnaires.wordings import Wordings, apply_wording
+from backend.questionnaires.base import LANGUAGES, AnswerError, Item, ItemProblem, Questionnaire
+from backend.questionnaires.translations import translate
+from backend.questionnaires.wordings import Wordings, apply_wording, wording
 
 __all__ = [
     "LANGUAGES",

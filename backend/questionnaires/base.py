@@ -12,7 +12,11 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-__all__ = ["AnswerError", "Item", "ItemProblem", "Option", "Questionnaire"]
+__all__ = ["LANGUAGES", "AnswerError", "Item", "ItemProblem", "Option", "Questionnaire"]
+
+LANGUAGES: dict[str, str] = {"en": "English", "nl": "Nederlands", "de": "Deutsch"}
+"""Languages of the tablet questionnaires (code → name in that language); the tablet's own
+texts exist in these."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +78,7 @@ class Questionnaire:
     reference: str = ""
     extra_choice_items: tuple[Item, ...] = field(default=())
     language: str = "en"
-    """Language of the wording (``backend.questionnaires.translations.LANGUAGES``)."""
+    """Language of the wording (:data:`LANGUAGES`)."""
     wording_source: str = ""
     """Where this wording comes from: a published translation, or ours."""
 

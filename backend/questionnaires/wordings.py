@@ -1,14 +1,15 @@
 """A lab's own questionnaire wordings: published translations steerlab cannot bundle.
 
-steerlab bundles English and its own Dutch and German wordings (``translations``, marked
-as ours). A lab that holds a published translation (the authors' Dutch Van der Laan scale,
-Pfendler's German NASA-TLX) puts it in a YAML file in the wordings folder
-(``server.wordings_dir``, default ``<data_dir>/wordings``); the tablet and the paper forms
-then show that text for that language, and every answer stores it with the source the
-file names. ``steerlab wordings template NAME LANGUAGE`` writes the file to start from.
+steerlab bundles English and its own Dutch and German wordings (``translations``: files of
+this same format in ``bundled/``, marked as ours). A lab that holds a published translation
+(the authors' Dutch Van der Laan scale, Pfendler's German NASA-TLX) puts it in a YAML file
+in the wordings folder (``server.wordings_dir``, default ``<data_dir>/wordings``); the
+tablet and the paper forms then show that text for that language, and every answer stores
+it with the source the file names. ``steerlab wordings template NAME LANGUAGE`` writes the
+file to start from.
 
 A wording file has the shape of the wording stored with each answer
-(``translations.wording``): the questionnaire, the language, the source, the title, the
+(:func:`wording`): the questionnaire, the language, the source, the title, the
 instructions and, per item, its prompt, its two anchors and its options' labels. Items,
 answers and coding never change: a file that names other items, drops one or gives an
 anchor where there is none is refused, naming the file, the item and what is wrong.
@@ -22,10 +23,17 @@ from typing import Any
 
 import yaml
 
-from backend.questionnaires.base import Questionnaire
-from backend.questionnaires.translations import LANGUAGES
+from backend.questionnaires.base import LANGUAGES, Questionnaire
 
-__all__ = ["WordingError", "Wordings", "apply_wording", "load_wordings", "template"]
+__all__ = [
+    "WordingError",
+    "Wordings",
+    "apply_wording",
+    "load_wordings",
+    "template",
+    "wording",
+    "wording_problems",
+]
 
 Wordings = dict[tuple[str, str], dict[str, Any]]
 """(questionnaire, language) → a checked wording file's contents."""
@@ -33,6 +41,29 @@ Wordings = dict[tuple[str, str], dict[str, Any]]
 
 class WordingError(ValueError):
     """A wording file that cannot be used; the message names the file and the problem."""
+
+
+def wording(questionnaire: Questionnaire) -> dict[str, Any]:
+    """What a participant read: language, source, title, instructions and every item's
+    prompt, anchors and option labels (stored with each answer; a wording file's shape)."""
+    return {
+        "language": questionnaire.language,
+        "source": questionnaire.wording_source,
+        "title": questionnaire.title,
+        "instructions": questionnaire.instructions,
+        "items": {
+            item.name: {
+                "prompt": item.prompt,
+                **(
+                    {"anchors": [item.left_anchor, item.right_anchor]}
+                    if item.left_anchor or item.right_anchor
+                    else {}
+                ),
+                **({"options": {o.value: o.label for o in item.options}} if item.options else {}),
+            }
+            for item in questionnaire.all_items()
+        },
+    }
 
 
 def _text(value: Any, where: str, problems: list[str]) -> None:
@@ -164,7 +195,6 @@ def template(name: str, language: str) -> str:
     """A wording file of questionnaire ``name`` in ``language`` to start from: the wording
     steerlab bundles, with a comment saying what to replace."""
     from backend.questionnaires import definition
-    from backend.questionnaires.translations import wording
 
     shown = wording(definition(name, weighted=True, language=language))
     body = {"questionnaire": name, **shown}

@@ -8,7 +8,8 @@ import dataclasses
 import pytest
 
 from backend import questionnaires
-from backend.questionnaires.translations import LANGUAGES, SOURCES
+from backend.questionnaires.translations import BUNDLED_DIR, LANGUAGES, sources
+from backend.questionnaires.wordings import wording_problems
 
 TEXT_FIELDS = {"prompt", "left_anchor", "right_anchor"}
 
@@ -36,7 +37,7 @@ def test_a_translation_keeps_every_item_and_answer_and_changes_every_text(name, 
         assert all(labels) and (not labels or labels != [o.label for o in theirs.options])
         if theirs.left_anchor:
             assert mine.left_anchor != theirs.left_anchor
-    assert other.language == language and other.wording_source == SOURCES[(name, language)]
+    assert other.language == language and other.wording_source == sources()[(name, language)]
     # an answer means the same in every language: the scores do not depend on it
     answers = {i.name: i.accepted()[-1] for i in english.all_items()}
     assert questionnaires.score(name, answers, weighted=True) == questionnaires.score(
@@ -45,8 +46,8 @@ def test_a_translation_keeps_every_item_and_answer_and_changes_every_text(name, 
 
 
 def test_every_questionnaire_and_language_says_where_its_wording_comes_from():
-    assert set(SOURCES) == {(n, code) for n in questionnaires.NAMES for code in LANGUAGES}
-    for (name, code), source in SOURCES.items():
+    assert set(sources()) == {(n, code) for n in questionnaires.NAMES for code in LANGUAGES}
+    for (name, code), source in sources().items():
         assert source.strip(), (name, code)
         if code != "en":
             assert source.startswith("ours"), (name, code)  # no published text is bundled
@@ -59,3 +60,22 @@ def test_the_wording_record_holds_what_was_shown():
     assert record["items"]["level"]["options"][6] == "Erbrechen"
     with pytest.raises(ValueError, match="language"):
         questionnaires.definition("nausea", language="fr")
+
+
+def test_the_bundled_wordings_are_wording_files_a_lab_could_have_written():
+    """steerlab's own Dutch and German texts are files of the lab wording format, one per
+    questionnaire and language, each passing the check a lab's file must pass."""
+    import yaml
+
+    files = sorted(path.name for path in BUNDLED_DIR.glob("*.yaml"))
+    expected = [f"{n}.{code}.yaml" for n in questionnaires.NAMES for code in LANGUAGES]
+    assert files == sorted(name for name in expected if not name.endswith(".en.yaml"))
+    for path in BUNDLED_DIR.glob("*.yaml"):
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        name, code = path.stem.split(".")
+        assert (data["questionnaire"], data["language"]) == (name, code)
+        english = questionnaires.english_definition(name, weighted=True)
+        assert wording_problems(english, data) == [], path.name
+        shown = questionnaires.definition(name, weighted=True, language=code)
+        record = questionnaires.wording(shown)
+        assert {"questionnaire": name, **record} == data
