@@ -243,9 +243,11 @@ def browser_cpu_seconds() -> float:
 
 
 def run_display(context, urls, seconds: float, trace: Path | None = None):
-    """Per page: its log over ``seconds`` (applied [(seq, issued, callback, stamp) ms],
-    received [(seq, arrival, viewer took, viewer sent) ms], frames) and its clock's offset
-    from ours (offset, ±) [s]. With ``trace``, a Chrome trace of the first page's
+    """Per page: its log over ``seconds`` (applied [(seq, issued, callback, stamp, done) ms],
+    received [(seq, arrival, viewer took, viewer sent) ms], frames), its clock's offset
+    from ours (offset, ±) [s], the browser's CPU [s] and frames of all pages, and where the
+    page draws (its thread, "worker" or "main", and a worker's clock bracketed against the
+    page's [ms], None on the main thread). With ``trace``, a Chrome trace of the first page's
     measurement (it costs CPU: its figures are not comparable)."""
     pages = []
     for url in urls:
@@ -278,12 +280,15 @@ def run_display(context, urls, seconds: float, trace: Path | None = None):
         logs = [
             page.evaluate(
                 "() => { const r = window.steerlabDisplay; return [r.applied.splice(0), "
-                "r.received.splice(0), r.frames]; }"
+                "r.received.splice(0), r.frames, [r.thread ?? 'main', r.workerClock ?? null]]; }"
             )
             for page in pages
         ]
         frames = sum(log[2] for log in logs)
-        return [(*log, offset, (cpu, frames)) for log, offset in zip(logs, offsets, strict=True)]
+        return [
+            (*log[:3], offset, (cpu, frames), log[3])
+            for log, offset in zip(logs, offsets, strict=True)
+        ]
     finally:
         for page in pages:
             page.close()
@@ -292,11 +297,11 @@ def run_display(context, urls, seconds: float, trace: Path | None = None):
 HOPS = (
     ("state->viewer", "the state's arrival here to the viewer's pump taking it"),
     ("pump->send", "to the pose handed to the page's socket"),
-    ("socket", "to the page's onmessage"),
+    ("socket", "to the page's onmessage (in the thread that draws: worker or main)"),
     ("wait frame", "to the animation frame's callback that applies it"),
     ("stamp->callback", "the frame's own time stamp to its callback (part of the wait)"),
     ("draw calls", "the callback's start to its draw calls issued"),
-    ("frame done", "to the main thread done with that frame (commit; read-back if software)"),
+    ("frame done", "to that thread done with the frame (commit; read-back if software)"),
     ("whole, to done", "the state's arrival here to the frame done, in one"),
 )
 """The hops of a pose's delay, each from the end of the one before (but the one marked as
@@ -338,7 +343,7 @@ def _hops(applied, received, by_seq, offset: float) -> dict[str, np.ndarray]:
 def display_figures(result, states, seconds: float):
     """Figures of one page from its log and the states logged meanwhile, and the
     percentiles of each hop."""
-    applied, received, frames, (offset, _), (cpu, all_frames) = result
+    applied, received, frames, (offset, _), (cpu, all_frames), _ = result
     by_seq = {int(seq): (mono, wall) for seq, mono, wall in states[:, :3]}
     known = [(int(row[0]), row[1] / 1000.0 - offset) for row in applied if int(row[0]) in by_seq]
     delays = [(at - by_seq[seq][0]) * 1e3 for seq, at in known]
@@ -639,6 +644,8 @@ def main() -> int:
 
     rows: list[tuple[str, dict | None]] = []
     offsets = []
+    threads: dict[str, set[str]] = {}  # version -> where its pages drew
+    brackets = []  # a worker's clock minus its page's, bracketed [ms]
     for (version, what), runs in results.items():
         if version == "floor":
             rows.append(
@@ -655,6 +662,8 @@ def main() -> int:
                 for window, result in runs
             ]
             offsets += [result[index][3] for _, result in runs]
+            threads.setdefault(version, set()).update(result[index][5][0] for _, result in runs)
+            brackets += [result[index][5][1] for _, result in runs if result[index][5][1]]
             name = f"{version}: {what}" + (f", {SCREENS[index]}" if pages > 1 else "")
             rows.append((name, median_figures(per_run)))
     rate = len(states) / max(states[-1, 1] - states[0, 1], 1e-9) if len(states) > 1 else 0.0
@@ -670,6 +679,19 @@ def main() -> int:
         print(
             "page clocks put on ours by CDP's NavigationStart; the round-trip check brackets "
             f"them to ±{np.median(spans):.2f} ms (median; loosest ±{spans.max():.2f} ms)"
+        )
+    if threads:
+        print(
+            "pages drew in: "
+            + "; ".join(f"{v}: {' and '.join(sorted(t))}" for v, t in threads.items())
+        )
+    if brackets:
+        brackets = np.array(brackets)
+        holding = ((brackets[:, 0] <= 0.1) & (brackets[:, 1] >= -0.1)).mean()
+        print(
+            "a worker's clock against its page's: the tightest round trip brackets the "
+            f"difference to ±{np.median(brackets[:, 1] - brackets[:, 0]) / 2:.2f} ms (median) "
+            f"and holds 0 (to the 0.1 ms of performance.now()) in {holding:.0%} of pages"
         )
     width = max([len(name) for name, _ in rows] + [10])
     print(

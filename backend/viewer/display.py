@@ -72,6 +72,12 @@ two and the next none (a pose skipped, a frame with no new one); at two, every f
 pose at most half a frame old."""
 
 
+SCRIPTS = ("display", "display_worker", "display_view")
+"""The page's scripts (``frontend/static/js/NAME.js``): the page, the worker that draws it
+off the page's main thread, and the drawing itself (run by the worker, or by the page in a
+browser without OffscreenCanvas)."""
+
+
 @dataclass(frozen=True)
 class Screen:
     """One participant screen (projector or monitor) of a wrap-around display."""
@@ -520,8 +526,10 @@ class DisplayServer:
             return FileResponse(TEMPLATES_DIR / "display.html", headers=page_headers)
 
         async def script(request) -> Response:
+            if request.path_params["name"] not in SCRIPTS:
+                return JSONResponse({"detail": "no such script"}, 404)
             return FileResponse(
-                STATIC_DIR / "js" / "display.js",
+                STATIC_DIR / "js" / f"{request.path_params['name']}.js",
                 media_type="text/javascript",
                 headers={"Cache-Control": "no-cache", "X-Content-Type-Options": "nosniff"},
             )
@@ -627,7 +635,7 @@ class DisplayServer:
         return Starlette(
             routes=[
                 Route("/display", page),
-                Route("/display/display.js", script),
+                Route("/display/{name}.js", script),
                 Route("/display/scene", scene_data),
                 Route("/display/control", control, methods=["GET", "PUT"]),
                 WebSocketRoute("/display/ws", socket),

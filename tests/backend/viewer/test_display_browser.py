@@ -1,5 +1,6 @@
-"""The participant screens in Debian's headless Chromium: only the road, three yaw-offset
-views of one pose, and a camera that follows a scripted state sequence frame by frame.
+"""The participant screens in Debian's headless Chromium: only the road (drawn in a worker,
+or on the page's thread where there is no OffscreenCanvas), three yaw-offset views of one
+pose, and a camera that follows a scripted state sequence frame by frame.
 
 The scripted states come from another process over real zenoh; the page's own log
 (``window.steerlabDisplay``) says which pose each animation frame drew. Screenshots go to
@@ -28,6 +29,12 @@ from controller.road import load_road
 WIDTH, HEIGHT = 640, 360
 SCREENSHOTS = Path(__file__).resolve().parents[3] / "artifacts" / "screenshots"
 READY = "() => window.steerlabDisplay && window.steerlabDisplay.ready"
+WITHOUT_OFFSCREEN_CANVAS = (
+    "delete window.OffscreenCanvas; delete HTMLCanvasElement.prototype.transferControlToOffscreen;"
+)
+"""Makes a page's browser one without OffscreenCanvas (as some are)."""
+CLOCK_GRAIN_MS = 0.2
+"""What performance.now() is coarsened to outside a cross-origin-isolated page, and a bit."""
 
 pytestmark = pytest.mark.browser
 
@@ -75,6 +82,22 @@ def test_participant_page_shows_the_road_and_nothing_else(browser_context, repla
         assert day[5, WIDTH // 2][2] > day[5, WIDTH // 2][0] + 40, "expected a blue sky on top"
         road = day[HEIGHT - 6, WIDTH // 2 - 20 : WIDTH // 2 + 20].mean(axis=0)
         assert np.ptp(road) < 20 and 40 < road.mean() < 90, f"expected asphalt, got {road}"
+        # It draws in a worker, whose clock is the page's (the latency benchmark relies on it).
+        page.wait_for_function("() => window.steerlabDisplay.workerClock !== null")
+        thread, (low, high) = page.evaluate(
+            "() => [window.steerlabDisplay.thread, window.steerlabDisplay.workerClock]"
+        )
+        assert thread == "worker"
+        assert low <= CLOCK_GRAIN_MS and high >= -CLOCK_GRAIN_MS, (low, high)
+        # A browser without OffscreenCanvas draws the same on the page's main thread.
+        plain = browser_context.new_page()
+        plain.add_init_script(WITHOUT_OFFSCREEN_CANVAS)
+        plain.goto(display.url("centre"))
+        plain.wait_for_function(READY, timeout=90_000)
+        plain.wait_for_timeout(500)
+        assert plain.evaluate("() => window.steerlabDisplay.thread") == "main"
+        assert np.abs(_pixels(plain.screenshot()) - day).mean() < 2.0
+        plain.close()
 
         # Clicks, keys and drags on the page change nothing it shows.
         before = page.evaluate("() => window.steerlabDisplay.camera")
