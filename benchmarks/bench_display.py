@@ -7,7 +7,8 @@ centre, right), then the three screens side by side on one page three windows wi
 (``?screens=left,centre,right``, one WebGL context). This process subscribes to
 `vehicle/state` too (in a process of its own) and notes when each state arrives; the page
 notes when its animation frame has issued the draw calls of the first frame drawn with each
-pose (performance.timeOrigin + now()).
+pose (performance.timeOrigin + now(), in the page's worker that draws it, whose clock is the
+page's: the page brackets the two by round trips, and the run prints that check).
 The delay of a pose is the difference, on one clock: the logger notes arrivals on
 ``time.monotonic()`` (CLOCK_MONOTONIC), which Chromium's performance.now() counts from the
 page's navigation start, and the DevTools protocol gives that start on the same clock (a
@@ -23,9 +24,10 @@ browser's CPU per frame (all its processes, from /proc) what a frame costs.
 
 **Hop by hop:** each pose carries when the viewer took its state and handed it to the
 socket; the page notes its arrival, the callback of the frame that applied it (and that
-frame's own time stamp), the draw calls issued, and when the main thread was next free
-after that frame (with ``--disable-gpu``'s software compositor, after reading the frame
-back, i.e. once SwiftShader has drawn it). The run prints each hop's p50 / p99.
+frame's own time stamp), the draw calls issued, and when the thread that drew (the page's
+worker, or its main thread in an earlier version or a browser without OffscreenCanvas) was
+next free after that frame (with ``--disable-gpu``'s software compositor, after reading
+the frame back, i.e. once SwiftShader has drawn it). The run prints each hop's p50 / p99.
 ``--compositing gpu`` runs Chromium's GPU pipeline on SwiftShader (as a display PC with a
 GPU composites, without the read-back); ``--trace FILE`` writes a Chrome trace of the first
 one-screen measurement.
@@ -687,11 +689,12 @@ def main() -> int:
         )
     if brackets:
         brackets = np.array(brackets)
-        holding = ((brackets[:, 0] <= 0.1) & (brackets[:, 1] >= -0.1)).mean()
+        away = np.maximum(np.maximum(brackets[:, 0], -brackets[:, 1]), 0.0)
         print(
             "a worker's clock against its page's: the tightest round trip brackets the "
-            f"difference to ±{np.median(brackets[:, 1] - brackets[:, 0]) / 2:.2f} ms (median) "
-            f"and holds 0 (to the 0.1 ms of performance.now()) in {holding:.0%} of pages"
+            f"difference to ±{np.median(brackets[:, 1] - brackets[:, 0]) / 2:.2f} ms (median); "
+            f"0 lies in it or at most {away.max():.2f} ms away (performance.now() is coarsened "
+            "to 0.1 ms in each)"
         )
     width = max([len(name) for name, _ in rows] + [10])
     print(

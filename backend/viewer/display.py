@@ -8,8 +8,10 @@ message arrives (no motion between updates) and its camera messages share one wi
 queue with the experimenter's GUI and geometry.
 
 - ``GET /display?screen=left|centre|right&token=T``: one full-window WebGL canvas
-  (``frontend/templates/display.html`` and ``frontend/static/js/display.js``) with no
-  controls; input on the page changes nothing. ``screens=left,centre,right`` instead draws
+  (``frontend/templates/display.html`` and the :data:`SCRIPTS`) with no controls; input on
+  the page changes nothing. A worker of the page draws on the canvas's OffscreenCanvas and
+  holds the socket, so that the page's main thread (where Chromium's software compositor
+  reads every frame back) never delays a pose. ``screens=left,centre,right`` instead draws
   those screens side by side on one canvas (a viewport each, left to right in that order):
   one page and one WebGL context for a PC that drives several projectors as one desktop.
 - ``GET /display/scene?token=T``: the static geometry (the ground; the road, its markings
