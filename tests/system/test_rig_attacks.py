@@ -194,7 +194,11 @@ def test_the_lab_behind_its_router_keeps_an_attacker_out(tmp_path):
 
     started = time.monotonic()
     try:
-        wait_for(server_up, 120, "the server of steerlab run")
+        try:  # the lab's start-up; its server runs at the background niceness
+            wait_for(server_up, 200, "the server of steerlab run")
+        except AssertionError as error:
+            log = (tmp_path / "run.log").read_text(errors="replace")[-3000:]
+            raise AssertionError(f"{error}; steerlab run's log ends:\n{log}") from None
         api = Api(url)
         wait_for(lambda: rig_ready(api), 60, "the rig's health through the router")
         up = time.monotonic() - started

@@ -85,6 +85,10 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
+FIRST_FRAME = 90.0
+"""Seconds the view may wait for its first frame from a publisher process it started."""
+
+
 def wait_for(predicate, timeout=15.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -113,8 +117,9 @@ class _Publisher:
             )
         )
         self.log = (folder / "publisher.log").open("wb")  # a file, not a pipe nobody drains
+        # 120 s of publishing, longer than any test needs (close() kills it)
         command = [sys.executable, str(script), f"viewertest-{mode}", publisher_endpoint,
-                   viewer_endpoint, "30", mode]  # fmt: skip
+                   viewer_endpoint, "120", mode]  # fmt: skip
         self.process = subprocess.Popen(
             command, cwd=str(_repo_root()), stdout=self.log, stderr=subprocess.STDOUT
         )
@@ -140,7 +145,8 @@ def test_live_view_follows_telemetry_and_the_trial_command(tmp_path, short_road)
     viewer = publisher.viewer
     try:
         assert viewer.mode == "live"
-        assert wait_for(lambda: viewer.frame is not None), publisher.failure()
+        # the publisher's imports and zenoh's first connection: slow on a loaded machine
+        assert wait_for(lambda: viewer.frame is not None, FIRST_FRAME), publisher.failure()
         # The trial command switched road and lane width.
         assert wait_for(lambda: viewer.road.name == "test_short" and viewer.lane_width == 5.0)
         first = np.array(viewer.handle("/vehicle/body").position, dtype=float)  # a copy
@@ -170,7 +176,8 @@ def test_live_view_draws_every_tick_from_the_vehicle_state(tmp_path, short_road)
     publisher = _Publisher(tmp_path, "state")
     viewer = publisher.viewer
     try:
-        assert wait_for(lambda: viewer.frame is not None), publisher.failure()
+        # the publisher's imports and zenoh's first connection: slow on a loaded machine
+        assert wait_for(lambda: viewer.frame is not None, FIRST_FRAME), publisher.failure()
         # No trial command: the road is found from where the telemetry is driven (in a
         # curve, where test_short and the default oudshoorn2018 part ways).
         assert wait_for(lambda: viewer.road.name == "test_short" and viewer.lane_width == 5.0)
