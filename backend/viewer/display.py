@@ -533,7 +533,9 @@ class DisplayServer:
             return FileResponse(
                 STATIC_DIR / "js" / f"{request.path_params['name']}.js",
                 media_type="text/javascript",
-                headers={"Cache-Control": "no-cache", "X-Content-Type-Options": "nosniff"},
+                # The worker's own policy is its script's: the page's, so that it may
+                # reach nothing the page may not.
+                headers={**page_headers, "Cache-Control": "no-cache"},
             )
 
         async def scene_data(request) -> Response:

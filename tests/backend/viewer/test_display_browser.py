@@ -145,7 +145,9 @@ def test_participant_page_shows_the_road_and_nothing_else(browser_context, repla
         assert client.get(base.replace("/display", "/display/scene")).status_code == 403
         assert client.get(f"{base}?screen=rear&token={display.tokens.view}").status_code == 404
         # The page's scripts are served, and nothing else of the static folder.
-        assert client.get(f"{base}/display_worker.js").status_code == 200
+        worker = client.get(f"{base}/display_worker.js")
+        assert worker.status_code == 200  # under the page's policy: it reaches no other origin
+        assert "connect-src 'self'" in worker.headers["content-security-policy"]
         assert client.get(f"{base}/display_control.js").status_code == 404
     finally:
         viewer.stop()
