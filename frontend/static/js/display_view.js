@@ -116,11 +116,11 @@ void main() {
   fragment = vec4(mix(colour, fogColour, fog), 1.0);
 }`);
 
-// The sky: a strip of SKY_ROWS + 1 rows from the horizon up, each row at the elevation where
-// the gradient reaches its share of the way from the horizon's colour to the top's (the
-// colour rises with the elevation to the power 0.6, up to 0.8 rad), and a last row above
-// the screen; colours are interpolated between rows, so each pixel costs no more than a
-// copy. The ground covers what is below the horizon.
+  // The sky: a strip of SKY_ROWS + 1 rows from the horizon up, each row at the elevation
+  // where the gradient reaches its share of the way from the horizon's colour to the top's
+  // (the colour rises with the elevation to the power 0.6, up to 0.8 rad), and a last row
+  // above the screen; colours are interpolated between rows, so each pixel costs no more
+  // than a copy. The ground covers what is below the horizon.
   skyProgram = program(`#version 300 es
 uniform float pitch;
 uniform float tanHalfFov;
