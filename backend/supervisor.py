@@ -11,8 +11,9 @@ failing at start-up twice in a row the same way (the same exit code and the same
 line on its stderr, e.g. a bad setting's error, a port in use) it is not restarted again:
 the supervisor gives up on it and says why. However long a loaded PC takes to import a
 node, that is still its start-up; once it has said it is up, any exit is a crash and is
-restarted. A service may run at a lower CPU priority than the supervisor
-(`ServiceSpec.nice`: `steerlab run` lowers everything that is not the rig).
+restarted. A service may run at a lower CPU priority than the supervisor, in a session of
+its own (`ServiceSpec.nice`, `ServiceSpec.own_session`: `steerlab run` lowers everything
+that is not the rig).
 
 Every start, ready, exit and restart is printed and kept in `Supervisor.events`; the optional
 `on_change` callback lets the caller publish them (steerlab publishes them on zenoh as
@@ -50,6 +51,10 @@ class ServiceSpec:
     nice: int = 0
     """CPU niceness added to the supervisor's own for this process and all its threads
     (`nice -n`, Linux; 0..19, 0 = the supervisor's priority)."""
+    own_session: bool = False
+    """Start it in a session of its own at autogroup niceness `nice`
+    (`backend.background_session`: with autogroup on, the niceness of a thread only
+    counts against the threads of its own session)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.nice <= 19:
@@ -145,7 +150,9 @@ class Supervisor:
         ready_read, ready_write = os.pipe()
         env = {**os.environ, **service.env, READY_FD_VARIABLE: str(ready_write)}
         argv = service.argv
-        if service.nice:
+        if service.own_session:
+            argv = (sys.executable, "-m", "backend.background_session", str(service.nice), *argv)
+        elif service.nice:
             argv = (shutil.which("nice") or "nice", "-n", str(service.nice), *argv)
         # stdout goes to our terminal; stderr too, through a thread that keeps its last lines
         try:

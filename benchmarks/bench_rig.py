@@ -218,6 +218,25 @@ def start_floor(seconds: float) -> subprocess.Popen:
     return subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
 
 
+def descendants(name: str) -> list[int]:
+    """The processes under this one whose command is `name` (Linux /proc)."""
+    parents: dict[int, int] = {}
+    commands: dict[int, str] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            with contextlib.suppress(OSError, ValueError, IndexError):
+                stat = (entry / "stat").read_text()
+                commands[int(entry.name)] = stat[stat.index("(") + 1 : stat.rindex(")")]
+                parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, mine = [], {os.getpid()}
+    for pid in sorted(parents):  # a child's pid is (nearly always) above its parent's
+        if parents[pid] in mine:
+            mine.add(pid)
+            if commands[pid] == name:
+                found.append(pid)
+    return found
+
+
 def bench_session(*endpoints: str) -> zenoh.Session:
     settings = ZenohSettings(
         listen=["tcp/127.0.0.1:0"], connect=list(endpoints or (SIM_ENDPOINT, CONTROLLER_ENDPOINT))
@@ -506,11 +525,17 @@ class LabBeside:
     PASSWORD = "bench-lab-password"
 
     def __init__(
-        self, drive_seconds: float, background_nice: int | None = None, browser_nice: int = 0
+        self,
+        drive_seconds: float,
+        background_nice: int | None = None,
+        browser_nice: int = 0,
+        background_session: bool | None = None,
     ) -> None:
         self.drive_seconds = drive_seconds
         self.background_nice = background_nice
         """`lab.background_nice` of this lab (None: the setting's default)."""
+        self.background_session = background_session
+        """`lab.background_session` of this lab (None: the setting's default)."""
         self.browser_nice = browser_nice
         """The niceness the console's browser is started at (a user's `nice -n N`)."""
         self.floor: subprocess.Popen | None = None
@@ -525,6 +550,13 @@ class LabBeside:
         self.first_health: dict[str, Health] = {}
 
     def __enter__(self) -> LabBeside:
+        try:
+            return self._start()
+        except BaseException:
+            self.__exit__(None, None, None)  # a lab that did not come up is stopped too
+            raise
+
+    def _start(self) -> LabBeside:
         import httpx
 
         env = {
@@ -535,11 +567,18 @@ class LabBeside:
         }
         if self.background_nice is not None:
             env["STEERLAB_LAB__BACKGROUND_NICE"] = str(self.background_nice)
+        if self.background_session is not None:
+            env["STEERLAB_LAB__BACKGROUND_SESSION"] = str(self.background_session).lower()
         argv = [*steerlab(), "run", "--rig", self.RIG, "--port", str(self.port), "--no-demo"]
-        log = open(Path(self.folder.name) / "lab.log", "ab")
-        self.process = subprocess.Popen(
-            argv, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-        )
+        with open(Path(self.folder.name) / "lab.log", "ab") as log:  # the lab keeps its copy
+            self.process = subprocess.Popen(
+                argv,
+                cwd=ROOT,
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
         # the lab's rig nodes listen on the default loopback ports (7450, 7451)
         self.session = bench_session("tcp/127.0.0.1:7450", "tcp/127.0.0.1:7451")
 
@@ -588,8 +627,13 @@ class LabBeside:
         return self
 
     def service_cpu(self) -> dict[str, float]:
-        """CPU time [s] so far of each service `steerlab run` started, by its command."""
-        cpu = {}
+        """CPU time [s] so far of each service `steerlab run` started, by its command, and
+        of the console's browser (all its processes)."""
+        browser = 0.0
+        for pid in descendants("chromium"):
+            with contextlib.suppress(OSError):
+                browser += process_usage(pid)[0]
+        cpu = {"browser": browser}
         for task in Path(f"/proc/{self.process.pid}/task").iterdir():
             for child in (task / "children").read_text().split():
                 with contextlib.suppress(FileNotFoundError):
@@ -609,8 +653,10 @@ class LabBeside:
         setpriv = shutil.which("setpriv")
         if os.geteuid() == 0 and setpriv is not None:
             command = f"{setpriv} --bounding-set -sys_nice --inh-caps -sys_nice {command}"
-        if self.browser_nice:
-            command = f"nice -n {self.browser_nice} {command}"
+        if self.browser_nice:  # the session's autogroup too: what weighs between sessions
+            command = (
+                f"{sys.executable} -m backend.background_session {self.browser_nice} {command}"
+            )
         wrapper = Path(self.folder.name) / "chromium-as-user"
         wrapper.write_text(f'#!/bin/sh\nexec {command} "$@"\n')
         wrapper.chmod(0o755)
@@ -923,13 +969,25 @@ def main() -> int:
         help="the lab's lab.background_nice (repeatable: the lab phases alternate them, "
         "e.g. --lab-nice 10 --lab-nice 0; default: the setting's default)",
     )
-    parser.add_argument("--lab-reps", type=int, default=1, help="lab phases per --lab-nice value")
+    parser.add_argument(
+        "--lab-session",
+        action="append",
+        choices=["own", "shared"],
+        help="the lab's lab.background_session: own = the server and the 3D view each in a "
+        "session (autogroup) of their own, shared = in the rig's (repeatable, alternating; "
+        "default: the setting's)",
+    )
+    parser.add_argument(
+        "--lab-reps", type=int, default=1, help="lab phases per combination of the above"
+    )
     parser.add_argument(
         "--browser-nice",
         type=int,
-        default=0,
+        action="append",
         metavar="N",
-        help="start the lab's browser N nicer than the bench (as a user may: nice -n N)",
+        help="start the lab's browser N nicer than the bench, its session's autogroup too (as "
+        "a user may: python -m backend.background_session N chromium; repeatable, "
+        "alternating; default 0)",
     )
     parser.add_argument(
         "--tls",
@@ -963,20 +1021,30 @@ def main() -> int:
     per_run = 2 * len(args.rate) * len(args.publisher) * (args.seconds + 2.8)
     drive = args.reps * per_run + 30 + (0 if args.skip_trial else args.trial_seconds * 1.5)
     drive = max(drive, args.lab_seconds)
-    phases: list[tuple[str, int | None]] = [] if args.lab_only else [("alone", None)]
+    phases: list[tuple[str, dict | None]] = [] if args.lab_only else [("alone", None)]
     if args.with_lab or args.lab_only:
-        nices: list[int | None] = list(args.lab_nice or [None])
+        labs = [
+            {"background_nice": nice, "background_session": session, "browser_nice": browser}
+            for nice in args.lab_nice or [None]
+            for session in [None if s is None else s == "own" for s in args.lab_session or [None]]
+            for browser in args.browser_nice or [0]
+        ]
         for rep in range(args.lab_reps):
-            shift = rep % len(nices)  # every niceness goes first in turn
-            for nice in nices[shift:] + nices[:shift]:
+            shift = rep % len(labs)  # every combination goes first in turn
+            for lab in labs[shift:] + labs[:shift]:
+                nice, session, browser = lab.values()
                 label = "default" if nice is None else str(nice)
-                phases.append((f"beside the lab (background nice {label})", nice))
+                if session is not None:
+                    label += f", {'own sessions' if session else 'one session'}"
+                if args.browser_nice:
+                    label += f", browser nice {browser}"
+                phases.append((f"beside the lab (background nice {label})", lab))
     results: list[dict] = []
-    for phase, nice in phases:
+    for phase, lab_options in phases:
         print(f"== {phase}; load average {os.getloadavg()[0]:.1f}", flush=True)
         with (
-            LabBeside(drive, nice, args.browser_nice)
-            if phase != "alone"
+            LabBeside(drive, **lab_options)
+            if lab_options is not None
             else contextlib.nullcontext() as lab,
             SecuredNetwork() if args.tls else contextlib.nullcontext() as secured,
         ):

@@ -133,6 +133,7 @@ def build_services(args: argparse.Namespace, settings, password: str | None):
     port = args.port or settings.port
     background = getattr(args, "background_nice", None)
     background = settings.lab.background_nice if background is None else background
+    own_session = settings.lab.background_session and background > 0
     specs = []
     if args.router:
         names = [option for name in args.router_name for option in ("--tls-name", name)]
@@ -157,11 +158,13 @@ def build_services(args: argparse.Namespace, settings, password: str | None):
             )
             if args.tls:
                 argv = (*argv, "--tls" if args.tls == "on" else "--no-tls")
-            specs.append(ServiceSpec("backend", argv, env, nice=background))
+            specs.append(
+                ServiceSpec("backend", argv, env, nice=background, own_session=own_session)
+            )
         elif name == "viewer":
             if settings.viewer.enabled:
                 argv = steerlab_command("view", *rig_options)
-                specs.append(ServiceSpec("viewer", argv, nice=background))
+                specs.append(ServiceSpec("viewer", argv, nice=background, own_session=own_session))
         elif name == "sim":
             specs.append(ServiceSpec("sim", steerlab_command("sim", *rig_options, *realtime)))
         else:

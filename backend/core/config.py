@@ -143,6 +143,14 @@ class LabSettings(BaseModel):
     and controller nodes (and the lab's router, which carries their messages) get the CPU
     first on a busy PC without real-time rights (Linux). 0: all at one priority. See
     docs/rig.md, "What a lab PC should do"."""
+    background_session: bool = False
+    """Start those services each in a session of its own, whose autogroup niceness is
+    `background_nice` (`backend.background_session`): with Linux's autogroup on, a
+    thread's niceness only counts against the threads of its own session, so a nice
+    server in the rig's session still takes its CPU out of the rig's share, and only an
+    autogroup's niceness counts against other sessions (a browser's). Off by default
+    until measured on a quiet PC (docs/rig.md, "Sessions"): False keeps them in the
+    supervisor's session, at thread niceness `background_nice`."""
 
 
 class Settings(BaseSettings):

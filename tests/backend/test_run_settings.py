@@ -113,8 +113,9 @@ def test_run_gives_its_rig_nodes_a_realtime_priority_when_asked(tmp_path: Path) 
 
 
 def test_run_lowers_the_priority_of_everything_but_the_rig(tmp_path: Path) -> None:
-    """The server and the 3D view run `lab.background_nice` (10) nicer than the supervisor;
-    the rig (sim, controller, and the router that carries their messages) at its own
+    """The server and the 3D view run `lab.background_nice` (10) nicer than the supervisor
+    (with `lab.background_session` each in a session of its own, at that autogroup
+    niceness); the rig (sim, controller, and the router that carries their messages) at its own
     priority. `--background-nice` overrides the setting. (The niceness of the running
     processes: `tests/system/test_faults.py`, `tests/backend/test_supervisor.py`.)"""
     import argparse
@@ -126,11 +127,17 @@ def test_run_lowers_the_priority_of_everything_but_the_rig(tmp_path: Path) -> No
     add_arguments(parser)
     settings = Settings(data_dir=tmp_path, viewer={"enabled": True})
     args = parser.parse_args(["--router", "tcp/127.0.0.1:7447", "--no-demo"])
-    nice = {spec.name: spec.nice for spec in build_services(args, settings, "a-long-password")}
+    specs = build_services(args, settings, "a-long-password")
+    nice = {spec.name: spec.nice for spec in specs}
     assert nice == {"router": 0, "backend": 10, "viewer": 10, "sim": 0, "controller": 0}
+    assert not any(spec.own_session for spec in specs)  # all in the supervisor's session
+    apart = Settings(data_dir=tmp_path, viewer={"enabled": True}, lab={"background_session": True})
+    specs = build_services(args, apart, "a-long-password")
+    assert {spec.name for spec in specs if spec.own_session} == {"backend", "viewer"}
     args = parser.parse_args(["--background-nice", "3", "--no-demo"])
     nice = {spec.name: spec.nice for spec in build_services(args, settings, "a-long-password")}
     assert nice == {"backend": 3, "viewer": 3, "sim": 0, "controller": 0}
-    quiet = Settings(data_dir=tmp_path, lab={"background_nice": 0})
+    quiet = Settings(data_dir=tmp_path, lab={"background_nice": 0, "background_session": True})
     args = parser.parse_args(["--no-demo"])
     assert {spec.nice for spec in build_services(args, quiet, "a-long-password")} == {0}
+    assert not any(spec.own_session for spec in build_services(args, quiet, "a-long-password"))

@@ -189,17 +189,66 @@ def test_each_service_runs_at_its_niceness_with_all_its_threads():
         "while True: time.sleep(0.05)",
     )
     supervisor = Supervisor(
-        [ServiceSpec("rig", threads), ServiceSpec("background", threads, nice=7)],
+        [
+            ServiceSpec("rig", threads),
+            ServiceSpec("background", threads, nice=7),
+            ServiceSpec("apart", threads, nice=6, own_session=True),
+        ],
         log=lambda line: None,
     )
     own = os.getpriority(os.PRIO_PROCESS, 0)
     with running(supervisor, poll_interval=0.02):
-        assert wait_for(lambda: all(s.ready for s in supervisor.status.values()), timeout=30)
-        rig, background = (supervisor.status[name].pid for name in ("rig", "background"))
+        assert wait_for(lambda: all(s.ready for s in supervisor.status.values()), timeout=90)
+        rig, background, apart = (
+            supervisor.status[name].pid for name in ("rig", "background", "apart")
+        )
         assert len(list(Path(f"/proc/{background}/task").iterdir())) >= 2
         assert thread_niceness(rig) == {own}
         assert thread_niceness(background) == {min(own + 7, 19)}
-        # the pid is the service's own (`nice` execs it): signals reach it
-        assert "time.sleep" in Path(f"/proc/{background}/cmdline").read_text()
+        assert thread_niceness(apart) == {min(own + 6, 19)}
+        # the pid is the service's own (`nice` and backend.background_session exec it):
+        # signals reach it
+        for pid in (background, apart):
+            assert "time.sleep" in Path(f"/proc/{pid}/cmdline").read_text()
+        # the rig and `nice` stay in the supervisor's session; `own_session` has its own,
+        # whose autogroup (what the scheduler weighs first) is at the service's niceness
+        assert os.getsid(rig) == os.getsid(background) == os.getsid(0)
+        assert os.getsid(apart) == apart
+        if Path("/proc/self/autogroup").exists():
+            assert Path(f"/proc/{apart}/autogroup").read_text().split()[-1] == "6"
+            assert (
+                Path(f"/proc/{rig}/autogroup").read_text()
+                == Path("/proc/self/autogroup").read_text()
+            )
     with pytest.raises(ValueError, match=r"nice must be in 0\.\.19"):
         ServiceSpec("x", SLEEPER, nice=20)
+
+
+def test_a_service_in_its_own_session_ends_with_its_supervisor():
+    """A session of its own gets neither the terminal's Ctrl-C nor a kill of the
+    supervisor's process group: it is sent SIGTERM when the supervisor dies (kill -9)."""
+    script = (
+        "import sys\n"
+        "from backend.supervisor import ServiceSpec, Supervisor\n"
+        f"spec = ServiceSpec('apart', {UP_SLEEPER!r}, nice=3, own_session=True)\n"
+        "def tell(snapshot):\n"
+        "    print(snapshot['services']['apart']['pid'], flush=True)\n"
+        "supervisor = Supervisor([spec], log=lambda line: None, on_change=tell)\n"
+        "supervisor.run(poll_interval=0.02)\n"
+    )
+    import subprocess
+
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(parent.stdout.readline())
+        assert wait_for(lambda: os.getsid(child) == child, timeout=30)
+    finally:
+        parent.kill()
+        parent.wait()
+    assert wait_for(lambda: not Path(f"/proc/{child}").exists() or _zombie(child), timeout=30)
+
+
+def _zombie(pid: int) -> bool:
+    with contextlib.suppress(FileNotFoundError):
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    return True

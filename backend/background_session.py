@@ -1,0 +1,58 @@
+"""Start a command in a session of its own at a lower CPU priority: how `steerlab run`
+starts the services that are not the rig (the server, the 3D view).
+
+With autogroup on (Linux's `kernel.sched_autogroup_enabled`, the default of most
+distributions' kernels), the normal scheduler first shares the CPU between sessions, each
+weighing as much as a nice-0 thread whatever the niceness of its threads, and only then
+between the threads of a session: a service at nice 10 in the rig's session still takes
+its CPU out of the rig's share. Here the command gets a session of its own (so its own
+autogroup), that autogroup's niceness (`/proc/self/autogroup`, which any user may raise for
+their own sessions), the same niceness for its threads (`nice`, for kernels without
+autogroup), and the signal `SIGTERM` when the supervisor that started it dies (a session
+of its own no longer gets the terminal's Ctrl-C, nor a kill of the supervisor's process
+group). Then it execs the command, which keeps this process's id.
+
+    python -m backend.background_session NICE COMMAND [ARG ...]
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+
+PR_SET_PDEATHSIG = 1
+"""prctl(2) option: the signal this process gets when the thread that started it ends."""
+
+
+def enter_background_session(nice: int) -> None:
+    """Leave the caller's session for a new one at autogroup (and thread) niceness `nice`,
+    to be sent SIGTERM when the parent ends."""
+    if not 0 <= nice <= 19:
+        raise ValueError(f"nice must be in 0..19, got {nice}")
+    parent = os.getppid()
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:  # the parent ended before the request was made
+        raise SystemExit("the supervisor ended while this service started")
+    if os.getpid() != os.getsid(0):
+        os.setsid()
+    try:
+        with open("/proc/self/autogroup", "w") as autogroup:
+            autogroup.write(str(nice))
+    except OSError:
+        pass  # a kernel without autogroup: the threads' niceness below is what counts
+    os.nice(nice)
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) < 2:
+        raise SystemExit(__doc__.strip().splitlines()[-1].strip())
+    enter_background_session(int(argv[0]))
+    os.execvp(argv[1], argv[1:])
+    return 1  # not reached: execvp replaces this process
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
