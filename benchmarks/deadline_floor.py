@@ -4,9 +4,11 @@ Sleeps to absolute deadlines at `--rate` (the sim node's schedule, `_Schedule`: 
 origin + k·period, a sleep to each with the timer slack at 1 µs, no work between them) for
 `--seconds` and prints one JSON line: the steps, those started more than half a period
 late (the sim node's `late_steps` rule; more than 50 ms behind, the schedule restarts, as
-the sim's does), and the worst lateness. No zenoh, no simulation:
-what is left is Python's sleep and how soon this machine's scheduler runs a process that
-wakes every millisecond.
+the sim's does), the worst lateness, and the mean wait on the run queue per wake-up
+(/proc/thread-self/schedstat). No zenoh, no simulation: what is left is Python's sleep
+and how soon this machine's scheduler runs a process that wakes every millisecond.
+`--work-us` busies it after each wake-up (as the sim's step), `--slice-ms` asks for an
+EEVDF time slice first (`slice_experiment.set_fair_slice`).
 
     .venv/bin/python benchmarks/deadline_floor.py --seconds 20
 """
@@ -27,13 +29,21 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rate", type=float, default=1000.0, help="[Hz]")
     parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--work-us", type=float, default=0.0, help="busy after each wake-up")
+    parser.add_argument("--slice-ms", type=float, default=0.0, help="0: the kernel's default")
     args = parser.parse_args()
     quiet_interpreter()
+    if args.slice_ms:
+        from slice_experiment import set_fair_slice
+
+        set_fair_slice(args.slice_ms)
+    work = args.work_us * 1e-6
     clock = time.perf_counter
     period = 1.0 / args.rate
     steps = round(args.seconds * args.rate)
     late, worst = 0, 0.0
     origin, ticks = clock(), 0
+    waited, wake_ups = _run_queue_wait()
     for _ in range(steps):
         ticks += 1
         deadline = origin + ticks * period
@@ -47,8 +57,41 @@ def main() -> int:
             late += 1
             if lateness > RESYNC_AFTER:
                 origin, ticks = now, 0
-    print(json.dumps({"steps": steps, "late_steps": late, "max_lateness_ms": worst * 1e3}))
+        while clock() - now < work:
+            pass
+    waited_after, wake_ups_after = _run_queue_wait()
+    wait_us = (waited_after - waited) / 1e3 / max(1, wake_ups_after - wake_ups)
+    result = {"steps": steps, "late_steps": late, "max_lateness_ms": worst * 1e3}
+    print(json.dumps({**result, "run_queue_wait_us": wait_us, **_scheduling()}))
     return 0
+
+
+def _scheduling() -> dict:
+    """This thread's EEVDF slice [ms] and whether the process may raise priorities."""
+    found: dict = {"slice_ms": None, "sys_nice": None}
+    try:
+        with open("/proc/thread-self/sched") as stats:
+            for line in stats:
+                name, _, value = line.partition(":")
+                if name.strip() == "se.slice":
+                    found["slice_ms"] = int(value) / 1e6
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("CapEff:"):
+                    found["sys_nice"] = bool(int(line.split()[1], 16) >> 23 & 1)  # CAP_SYS_NICE
+    except (OSError, ValueError):
+        pass
+    return found
+
+
+def _run_queue_wait() -> tuple[int, int]:
+    """(time this thread waited on a run queue [ns], times it ran) so far."""
+    try:
+        with open("/proc/thread-self/schedstat") as stats:
+            _, waited, runs = (int(x) for x in stats.read().split()[:3])
+    except (OSError, ValueError):
+        return 0, 0
+    return waited, runs
 
 
 if __name__ == "__main__":

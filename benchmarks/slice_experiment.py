@@ -28,55 +28,17 @@ import ctypes
 import errno
 import json
 import os
+import shlex
 import statistics
 import struct
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 
-LOOP = r"""
-import json, subprocess, sys, time
-sys.path[:0] = [{root!r}, {root!r} + "/benchmarks"]
-from controller.health import quiet_interpreter
-from slice_experiment import fair_slice_ms, set_fair_slice
-slice_ms, rate, seconds, work = {slice_ms}, {rate}, {seconds}, {work_us} * 1e-6
-hogs = [subprocess.Popen(argv) for argv in {shared_hogs!r}]  # in this session
-time.sleep(0.3)
-quiet_interpreter()
-if slice_ms:
-    set_fair_slice(slice_ms)
-clock = time.perf_counter
-period = 1.0 / rate
-steps = round(seconds * rate)
-late, worst = 0, 0.0
-origin, ticks = clock(), 0
-wait0, runs0 = [int(x) for x in open("/proc/thread-self/schedstat").read().split()[1:3]]
-for _ in range(steps):
-    ticks += 1
-    deadline = origin + ticks * period
-    remaining = deadline - clock()
-    if remaining > 0.0:
-        time.sleep(remaining)
-    now = clock()
-    lateness = now - deadline
-    worst = max(worst, lateness)
-    if lateness > 0.5 * period:
-        late += 1
-        if lateness > 0.050:
-            origin, ticks = now, 0
-    while clock() - now < work:
-        pass
-wait1, runs1 = [int(x) for x in open("/proc/thread-self/schedstat").read().split()[1:3]]
-for hog in hogs:
-    hog.kill()
-caps = [l for l in open("/proc/self/status") if l.startswith("CapEff")][0].split()[1]
-print(json.dumps({{"late": late, "steps": steps, "max_ms": worst * 1e3,
-                  "wait_us": (wait1 - wait0) / 1e3 / max(1, runs1 - runs0),
-                  "slice_ms": fair_slice_ms(), "sys_nice": bool(int(caps, 16) >> 23 & 1)}}))
-"""
 
 _SCHED_SYSCALLS = {"x86_64": (314, 315), "aarch64": (274, 275)}
 """(sched_setattr, sched_getattr) syscall numbers by machine."""
@@ -143,32 +105,32 @@ def _unprivileged(argv: list[str], drop: bool) -> list[str]:
 
 def run_once(args: argparse.Namespace, case: str, slice_ms: float) -> dict:
     hog = [sys.executable, "-c", HOG.format(seconds=args.seconds + 2.0)]
-    niced = ["nice", "-n", str(args.hog_nice), *hog] if case != "autogroup" else hog
     if case == "autogroup":
-        niced = [*hog, str(args.hog_nice)]
-    niced = _unprivileged(niced, args.drop_sys_nice)
-    own = (
-        []
-        if case == "shared"
-        else [subprocess.Popen(niced, start_new_session=True) for _ in range(args.hogs)]
-    )
-    shared = [niced] * args.hogs if case == "shared" else []
+        hog = [*hog, str(args.hog_nice)]
+    else:
+        hog = ["nice", "-n", str(args.hog_nice), *hog]
+    hog = _unprivileged(hog, args.drop_sys_nice)
+    loop = [sys.executable, str(ROOT / "benchmarks" / "deadline_floor.py")]
+    loop += ["--seconds", str(args.seconds), "--rate", str(args.rate)]
+    loop += ["--work-us", str(args.work_us), "--slice-ms", str(slice_ms)]
+    loop = _unprivileged(loop, args.drop_sys_nice)
+    own = []
+    if case == "shared":  # the hogs and then the loop in one new session
+        started = " ".join(f'{shlex.join(hog)} & hogs="$hogs $!";' for _ in range(args.hogs))
+        script = f"{started} sleep 0.3; {shlex.join(loop)}; done=$?; kill $hogs; exit $done"
+        command = ["sh", "-c", script]
+    else:
+        own = [subprocess.Popen(hog, start_new_session=True) for _ in range(args.hogs)]
+        time.sleep(0.3)
+        command = loop
     try:
-        code = LOOP.format(
-            root=str(ROOT),
-            slice_ms=slice_ms,
-            rate=args.rate,
-            seconds=args.seconds,
-            work_us=args.work_us,
-            shared_hogs=shared,
-        )
-        command = _unprivileged([sys.executable, "-c", code], args.drop_sys_nice)
         done = subprocess.run(
             command,
             capture_output=True,
             text=True,
             timeout=args.seconds + 60,
             start_new_session=True,
+            cwd=ROOT,
         )
         if done.returncode != 0:
             raise SystemExit(done.stderr)
@@ -209,8 +171,9 @@ def main() -> int:
             results[case, slice_ms].append(result)
             print(
                 f"rep {rep} {case:9} slice {slice_ms:g} ms: late "
-                f"{100 * result['late'] / result['steps']:.2f} %, max {result['max_ms']:.1f} ms, "
-                f"run-queue wait {result['wait_us']:.0f} µs per wake-up (thread slice "
+                f"{100 * result['late_steps'] / result['steps']:.2f} %, max "
+                f"{result['max_lateness_ms']:.1f} ms, run-queue wait "
+                f"{result['run_queue_wait_us']:.0f} µs per wake-up (thread slice "
                 f"{result['slice_ms']} ms, CAP_SYS_NICE {result['sys_nice']}, load {load:.1f})",
                 flush=True,
             )
@@ -222,9 +185,9 @@ def main() -> int:
     print("| hogs | loop's slice | late steps | worst | run-queue wait per wake-up |")
     print("|---|---|---|---|---|")
     for (case, slice_ms), runs in results.items():
-        late = [100 * r["late"] / r["steps"] for r in runs]
-        worst = [r["max_ms"] for r in runs]
-        wait = [r["wait_us"] for r in runs]
+        late = [100 * r["late_steps"] / r["steps"] for r in runs]
+        worst = [r["max_lateness_ms"] for r in runs]
+        wait = [r["run_queue_wait_us"] for r in runs]
         print(
             f"| {case} | {slice_ms:g} ms | {statistics.median(late):.2f} "
             f"[{min(late):.2f}-{max(late):.2f}] % | {statistics.median(worst):.1f} ms | "
