@@ -529,6 +529,7 @@ class LabBeside:
         drive_seconds: float,
         background_nice: int | None = None,
         browser_nice: int = 0,
+        browser_plain_nice: bool = False,
         background_session: bool | None = None,
     ) -> None:
         self.drive_seconds = drive_seconds
@@ -537,7 +538,10 @@ class LabBeside:
         self.background_session = background_session
         """`lab.background_session` of this lab (None: the setting's default)."""
         self.browser_nice = browser_nice
-        """The niceness the console's browser is started at (a user's `nice -n N`)."""
+        """The niceness the console's browser is started at: its session's autogroup and
+        its threads (`backend.background_session`), or its threads only (`nice -n N`) with
+        `browser_plain_nice`."""
+        self.browser_plain_nice = browser_plain_nice
         self.floor: subprocess.Popen | None = None
         self.folder = tempfile.TemporaryDirectory(prefix="bench_rig_lab_")
         self.port, self.viewer_port = free_port(), free_port()
@@ -653,7 +657,9 @@ class LabBeside:
         setpriv = shutil.which("setpriv")
         if os.geteuid() == 0 and setpriv is not None:
             command = f"{setpriv} --bounding-set -sys_nice --inh-caps -sys_nice {command}"
-        if self.browser_nice:  # the session's autogroup too: what weighs between sessions
+        if self.browser_nice and self.browser_plain_nice:
+            command = f"nice -n {self.browser_nice} {command}"
+        elif self.browser_nice:  # the session's autogroup too: what weighs between sessions
             command = (
                 f"{sys.executable} -m backend.background_session {self.browser_nice} {command}"
             )
@@ -990,6 +996,14 @@ def main() -> int:
         "alternating; default 0)",
     )
     parser.add_argument(
+        "--browser-plain-nice",
+        type=int,
+        action="append",
+        metavar="N",
+        help="also lab phases with the browser at thread niceness N only (nice -n N: with "
+        "autogroup on, no weight against other sessions; repeatable)",
+    )
+    parser.add_argument(
         "--tls",
         action="store_true",
         help="also measure through a steerlab router over TCP and over mutual TLS (with login)",
@@ -1024,20 +1038,26 @@ def main() -> int:
     phases: list[tuple[str, dict | None]] = [] if args.lab_only else [("alone", None)]
     if args.with_lab or args.lab_only:
         labs = [
-            {"background_nice": nice, "background_session": session, "browser_nice": browser}
+            {
+                "background_nice": nice,
+                "background_session": session,
+                "browser_nice": browser,
+                "browser_plain_nice": plain,
+            }
             for nice in args.lab_nice or [None]
             for session in [None if s is None else s == "own" for s in args.lab_session or [None]]
-            for browser in args.browser_nice or [0]
+            for browser, plain in [(n, False) for n in args.browser_nice or [0]]
+            + [(n, True) for n in args.browser_plain_nice or []]
         ]
         for rep in range(args.lab_reps):
             shift = rep % len(labs)  # every combination goes first in turn
             for lab in labs[shift:] + labs[:shift]:
-                nice, session, browser = lab.values()
+                nice, session, browser, plain = lab.values()
                 label = "default" if nice is None else str(nice)
                 if session is not None:
                     label += f", {'own sessions' if session else 'one session'}"
-                if args.browser_nice:
-                    label += f", browser nice {browser}"
+                if args.browser_nice or args.browser_plain_nice:
+                    label += f", browser {'nice -n' if plain else 'autogroup nice'} {browser}"
                 phases.append((f"beside the lab (background nice {label})", lab))
     results: list[dict] = []
     for phase, lab_options in phases:

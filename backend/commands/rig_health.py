@@ -8,7 +8,9 @@ It also warns (without failing) when a rig node runs on the normal scheduler and
 health window shows a timing tail: states left unanswered, more than `LATE_STEPS_LIMIT`
 late steps, or a state → torque round trip p99 above `ROUND_TRIP_P99_LIMIT_MS`. CPython
 on a busy PC cannot promise the 1 kHz loop more (`docs/rig.md`, "Timing and safety");
-the cure is a core of its own or `--realtime-priority`.
+the cure is a core of its own or `--realtime-priority`; without those rights, with
+autogroup on, the heavy work beside the rig (the browser) in a session of its own at a
+lower autogroup niceness.
 """
 
 from __future__ import annotations
@@ -44,11 +46,29 @@ def timing_warnings(seen: dict[str, dict]) -> list[str]:
     ]
     if not tails or not normal:
         return []
+    without_rights = ""
+    if autogroup_enabled():
+        without_rights = (
+            " Without those rights: start the browser (and any other heavy work) in a session "
+            "of its own at a lower autogroup niceness, e.g. python -m "
+            'backend.background_session 10 firefox (docs/rig.md, "Sessions count first").'
+        )
     return [
         f"warning: {' and '.join(normal)} on the normal scheduler, and the rig shows a tail "
         f"({'; '.join(tails)}). Give the rig a core of its own (isolcpus / taskset) or run "
         "the nodes with --realtime-priority N (needs CAP_SYS_NICE or an rtprio limit)."
+        + without_rights
     ]
+
+
+def autogroup_enabled() -> bool:
+    """Whether Linux's normal scheduler shares the CPU between sessions first (autogroup),
+    so that a thread's niceness only counts inside its own session."""
+    try:
+        with open("/proc/sys/kernel/sched_autogroup_enabled") as flag:
+            return flag.read().strip() == "1"
+    except OSError:
+        return False
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from backend.commands.rig_health import timing_warnings
+from backend.commands.rig_health import autogroup_enabled, timing_warnings
 from controller.controller_node import ControllerCore, ControllerOptions
 from controller.messages import VehicleState
 from controller.motors import make_motor
@@ -102,6 +102,8 @@ def test_rig_health_warns_about_a_tail_on_the_normal_scheduler_only():
     quiet = {"steps_window": 1000, "late_steps_window": 1, "round_trip_p99_ms": 1.2}
     [warning] = timing_warnings({"sim": {**tail, "realtime_priority": 0}, "controller": {}})
     assert "20 of 1000 sim steps late" in warning and "--realtime-priority" in warning
+    # where the scheduler shares the CPU between sessions first, the cure without rights
+    assert ("backend.background_session 10" in warning) == autogroup_enabled()
     assert timing_warnings({"sim": {**quiet, "realtime_priority": 0}}) == []
     on_fifo = {"sim": {**tail, "realtime_priority": 10}, "controller": {"realtime_priority": 10}}
     assert timing_warnings(on_fifo) == []
