@@ -221,6 +221,11 @@ FIT_PARAMETERS = (
     ("far_time.scale", 0.05, 0.4),
     ("model_gain.scale", 0.01, 0.1),
     ("preferred_offset.scale", 0.05, 0.3),
+    # How much a driver varies from drive to drive (log-SD of a factor per drive): with the
+    # paper's between-subjects test on one drive per cell, this noise is part of each
+    # cell's between-participant SD (docs/science.md, "How people differ").
+    ("drive.remnant", 0.02, 0.3),
+    ("drive.motor_noise", 0.02, 0.3),
 )
 """The cohort parameters `steerlab calibrate` fits (key of ``Cohort.with_fit``, bounds)."""
 UNFITTED_MEANS = {("mean_abs_guidance_torque", "REF"), ("mean_abs_guidance_torque", "TLC")}
@@ -284,11 +289,18 @@ def start_values(cohort, keys: Sequence[str] | None = None) -> list[float]:
     """The cohort's current values of ``keys`` (default: all :data:`FIT_PARAMETERS`),
     clipped into their bounds."""
     keys = [key for key, _, _ in FIT_PARAMETERS] if keys is None else keys
-    values = []
-    for key, lo, hi in _bounds(keys):
-        name, field = key.split(".")
-        values.append(min(max(getattr(cohort.distributions[name], field), lo), hi))
-    return values
+    return [min(max(cohort_value(cohort, key), lo), hi) for key, lo, hi in _bounds(keys)]
+
+
+def cohort_value(cohort, key: str) -> float:
+    """The value of one key of ``Cohort.with_fit`` in ``cohort``: ``"<name>.location"``,
+    ``"<name>.scale"``, ``"drive.<name>"`` or ``"practice.<field>"``."""
+    head, _, tail = key.partition(".")
+    if head == "drive":
+        return float(cohort.drive_variation[tail])
+    if head == "practice":
+        return float(cohort.practice[tail])
+    return float(getattr(cohort.distributions[head], tail))
 
 
 def evaluate(cohort, seeds, n_participants, protocol, *, dt, jobs) -> tuple[pd.DataFrame, ...]:
@@ -400,7 +412,11 @@ def warm_start(path: Path | str):
     known = {}
     for key, value in fit.items():
         name, _, field = key.partition(".")
-        if name in PRIOR_COHORT.distributions and field in ("location", "scale"):
+        if (
+            (name in PRIOR_COHORT.distributions and field in ("location", "scale"))
+            or (name == "drive" and field in PRIOR_COHORT.drive_variation)
+            or (name == "practice" and field in PRIOR_COHORT.practice)
+        ):
             known[key] = value
     return PRIOR_COHORT.with_fit(known)
 

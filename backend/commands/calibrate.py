@@ -2,7 +2,8 @@
 
 Fits the cohort parameters of ``backend.analysis.calibration.FIT_PARAMETERS`` (medians and
 spreads of the drivers' curve cut, yielding to the guidance cue, arm stiffness, motor noise,
-remnant, preview and preferred offset) so that the
+remnant, preview and preferred offset, and how much remnant and motor noise vary from drive
+to drive) so that the
 3 m test drives of studies on the calibration seeds match Table 1 — cell means,
 between-participant SDs and the significance pattern — and writes the versioned
 calibration file the simulator reads by default (``data/calibration/drivers-v2.json``,

@@ -16,6 +16,7 @@ from backend.analysis.calibration import (
     bar_figures,
     comparison_markdown,
     loss,
+    start_values,
     table1_comparison,
 )
 from backend.analysis.tables import PAPER_TABLE1
@@ -108,13 +109,19 @@ def test_a_warm_start_takes_the_shared_parameters_of_any_model_version(tmp_path)
     from backend.analysis.calibration import warm_start
 
     path = tmp_path / "old.json"
-    fit = {"curve_cut.location": 0.2, "retired_parameter.location": 1.0}
+    fit = {"curve_cut.location": 0.2, "retired_parameter.location": 1.0, "drive.remnant": 0.05,
+           "drive.retired": 0.3, "practice.gain": 0.2}  # fmt: skip
     path.write_text(json.dumps({"model_version": "drivers-0", "fit": fit}))
     with pytest.raises(ValueError, match="calibrate"):
         load_cohort(path)
     cohort = warm_start(path)
     assert cohort.distributions["curve_cut"].location == 0.2
     assert cohort.distributions["compliance"] == PRIOR_COHORT.distributions["compliance"]
+    assert cohort.drive_variation["remnant"] == 0.05 and "retired" not in cohort.drive_variation
+    assert cohort.practice["gain"] == 0.2
+    # a fit's start reads the drive-to-drive variation as it reads the distributions
+    keys = ["curve_cut.location", "drive.remnant"]
+    assert start_values(cohort, keys) == [0.2, 0.05]
 
 
 def test_calibration_file_is_read_and_its_version_checked(tmp_path):
