@@ -8,7 +8,10 @@ SDs within ×1.5 (of 14), significance rows with the paper's pattern (of 5), the
 comparison table of the last seed. With ``--full``, also runs the whole study
 (`steerlab simulate --participants 24`, every drive) once and prints its wall time.
 
-Usage: ``.venv/bin/python benchmarks/bench_drivers.py [--seeds 101,202,303] [--full]``
+Usage: ``.venv/bin/python benchmarks/bench_drivers.py [--seeds 101,202,303] [--full]
+[--calibration FILE]`` (``--calibration``: check a candidate cohort file, not the
+simulator's own; a file fitted to another driver-model version is refused; the
+whole study of ``--full`` always uses the simulator's own).
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--dt", type=float, default=0.001)
     parser.add_argument("--full", action="store_true", help="also time the whole study")
+    parser.add_argument("--calibration", type=Path, default=None,
+                        help="cohort file to check (default: the simulator's own)")  # fmt: skip
     args = parser.parse_args()
 
     from backend.analysis.calibration import (
@@ -38,7 +43,7 @@ def main() -> None:
     from controller.driver import load_cohort
     from protocols import load_protocol
 
-    cohort = load_cohort()
+    cohort = load_cohort(args.calibration) if args.calibration else load_cohort()
     protocol = load_protocol("oudshoorn2018")
     calibration_seeds = []
     if Path(cohort.source).is_file():
