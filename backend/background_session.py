@@ -26,16 +26,19 @@ PR_SET_PDEATHSIG = 1
 """prctl(2) option: the signal this process gets when the thread that started it ends."""
 
 
-def enter_background_session(nice: int) -> None:
-    """Leave the caller's session for a new one at autogroup (and thread) niceness `nice`,
-    to be sent SIGTERM when the parent ends."""
+def enter_background_session(nice: int, *, end_with_parent: bool = True) -> None:
+    """Leave the caller's session for a new one at autogroup (and thread) niceness `nice`;
+    `end_with_parent`: to be sent SIGTERM when the parent ends (a supervised service).
+    The caller must not lead its process group (setsid(2)): a service started by the
+    supervisor does not; `steerlab background` forks first when it does."""
     if not 0 <= nice <= 19:
         raise ValueError(f"nice must be in 0..19, got {nice}")
-    parent = os.getppid()
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    if os.getppid() != parent:  # the parent ended before the request was made
-        raise SystemExit("the supervisor ended while this service started")
+    if end_with_parent:
+        parent = os.getppid()
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent:  # the parent ended before the request was made
+            raise SystemExit("the supervisor ended while this service started")
     if os.getpid() != os.getsid(0):
         os.setsid()
     try:

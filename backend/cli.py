@@ -28,6 +28,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("Fit the simulated cohort to the paper's Table 1", "backend.commands.calibrate"),
     "road": ("Roads as OpenDRIVE: export and import .xodr", "backend.commands.road"),
     "wordings": ("Questionnaire wordings of the lab: template, check", "backend.commands.wordings"),
+    "background": (
+        "Start heavy work beside the rig (the browser) in a session of its own",
+        "backend.commands.background",
+    ),
 }
 
 

@@ -50,8 +50,8 @@ def timing_warnings(seen: dict[str, dict]) -> list[str]:
     if autogroup_enabled():
         without_rights = (
             " Without those rights: start the browser (and any other heavy work) in a session "
-            "of its own at a lower autogroup niceness, e.g. python -m "
-            'backend.background_session 10 firefox (docs/rig.md, "Sessions count first").'
+            "of its own at a lower autogroup niceness: steerlab background -- firefox URL "
+            '(docs/rig.md, "Sessions count first").'
         )
     return [
         f"warning: {' and '.join(normal)} on the normal scheduler, and the rig shows a tail "

@@ -103,7 +103,7 @@ def test_rig_health_warns_about_a_tail_on_the_normal_scheduler_only():
     [warning] = timing_warnings({"sim": {**tail, "realtime_priority": 0}, "controller": {}})
     assert "20 of 1000 sim steps late" in warning and "--realtime-priority" in warning
     # where the scheduler shares the CPU between sessions first, the cure without rights
-    assert ("backend.background_session 10" in warning) == autogroup_enabled()
+    assert ("steerlab background -- firefox" in warning) == autogroup_enabled()
     assert timing_warnings({"sim": {**quiet, "realtime_priority": 0}}) == []
     on_fifo = {"sim": {**tail, "realtime_priority": 10}, "controller": {"realtime_priority": 10}}
     assert timing_warnings(on_fifo) == []
