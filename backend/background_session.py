@@ -21,9 +21,16 @@ import ctypes
 import os
 import signal
 import sys
+from typing import NoReturn
 
 PR_SET_PDEATHSIG = 1
 """prctl(2) option: the signal this process gets when the thread that started it ends."""
+
+
+def check_nice(nice: int) -> None:
+    """ValueError unless `nice` is a niceness a service or a background session may take."""
+    if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= 19:
+        raise ValueError(f"nice must be in 0..19, got {nice!r}")
 
 
 def enter_background_session(nice: int, *, end_with_parent: bool = True) -> None:
@@ -31,8 +38,7 @@ def enter_background_session(nice: int, *, end_with_parent: bool = True) -> None
     `end_with_parent`: to be sent SIGTERM when the parent ends (a supervised service).
     The caller must not lead its process group (setsid(2)): a service started by the
     supervisor does not; `steerlab background` forks first when it does."""
-    if not 0 <= nice <= 19:
-        raise ValueError(f"nice must be in 0..19, got {nice}")
+    check_nice(nice)
     if end_with_parent:
         parent = os.getppid()
         libc = ctypes.CDLL(None, use_errno=True)
@@ -49,12 +55,23 @@ def enter_background_session(nice: int, *, end_with_parent: bool = True) -> None
     os.nice(nice)
 
 
+def exec_in_background_session(
+    nice: int, command: list[str], *, end_with_parent: bool = True
+) -> NoReturn:
+    """:func:`enter_background_session`, then replace this process by `command`; one that
+    cannot be started exits 127, naming it on stderr."""
+    enter_background_session(nice, end_with_parent=end_with_parent)
+    try:
+        os.execvp(command[0], command)
+    except OSError as error:
+        sys.stderr.write(f"cannot start {command[0]}: {error}\n")
+    os._exit(127)
+
+
 def main(argv: list[str]) -> int:
     if len(argv) < 2:
         raise SystemExit(__doc__.strip().splitlines()[-1].strip())
-    enter_background_session(int(argv[0]))
-    os.execvp(argv[1], argv[1:])
-    return 1  # not reached: execvp replaces this process
+    exec_in_background_session(int(argv[0]), argv[1:])
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from backend.background_session import check_nice
 from controller.health import READY_FD_VARIABLE
 
 
@@ -57,8 +58,10 @@ class ServiceSpec:
     counts against the threads of its own session)."""
 
     def __post_init__(self) -> None:
-        if not 0 <= self.nice <= 19:
-            raise ValueError(f"{self.name}: nice must be in 0..19, got {self.nice!r}")
+        try:
+            check_nice(self.nice)
+        except ValueError as error:
+            raise ValueError(f"{self.name}: {error}") from None
 
 
 @dataclass

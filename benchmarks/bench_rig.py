@@ -992,7 +992,7 @@ def main() -> int:
         action="append",
         metavar="N",
         help="start the lab's browser N nicer than the bench, its session's autogroup too (as "
-        "a user may: python -m backend.background_session N chromium; repeatable, "
+        "a user may: steerlab background --nice N -- chromium; repeatable, "
         "alternating; default 0)",
     )
     parser.add_argument(

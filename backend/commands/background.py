@@ -31,14 +31,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from backend.background_session import enter_background_session
+    from backend.background_session import check_nice, exec_in_background_session
 
     command = args.command[1:] if args.command[:1] == ["--"] else args.command
     if not command:
         print("steerlab background: name the command to start, e.g. -- chromium", file=sys.stderr)
         return 2
-    if not 0 <= args.nice <= 19:
-        print(f"steerlab background: --nice must be in 0..19, got {args.nice}", file=sys.stderr)
+    try:
+        check_nice(args.nice)
+    except ValueError as error:
+        print(f"steerlab background: --{error}", file=sys.stderr)
         return 2
     if shutil.which(command[0]) is None:
         print(f"steerlab background: no command {command[0]!r} found", file=sys.stderr)
@@ -48,10 +50,4 @@ def run(args: argparse.Namespace) -> int:
         if child:
             print(f"steerlab background: started {command[0]} (pid {child}) at nice {args.nice}")
             return 0
-    enter_background_session(args.nice, end_with_parent=False)
-    try:
-        os.execvp(command[0], command)
-    except OSError as error:
-        print(f"steerlab background: cannot start {command[0]}: {error}", file=sys.stderr)
-        os._exit(127)
-    return 0  # not reached: execvp replaces this process
+    exec_in_background_session(args.nice, command, end_with_parent=False)
