@@ -338,6 +338,18 @@ class Cohort:
     source: str = "priors"
     """"priors" or the calibration file's path."""
 
+    def fit_value(self, key: str) -> float:
+        """The value of one key of :meth:`with_fit` in this cohort (ValueError for a key
+        that names no cohort parameter)."""
+        head, _, tail = key.partition(".")
+        if head == "drive" and tail in self.drive_variation:
+            return float(self.drive_variation[tail])
+        if head == "practice" and tail in self.practice:
+            return float(self.practice[tail])
+        if head in self.distributions and tail in ("location", "scale"):
+            return float(getattr(self.distributions[head], tail))
+        raise ValueError(f"unknown cohort parameter {key!r}")
+
     def with_fit(self, fit: dict) -> Cohort:
         """This cohort with fitted values: ``"<name>.location"``, ``"<name>.scale"``,
         ``"drive.<name>"``, ``"practice.gain"`` → value."""

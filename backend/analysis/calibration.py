@@ -289,18 +289,7 @@ def start_values(cohort, keys: Sequence[str] | None = None) -> list[float]:
     """The cohort's current values of ``keys`` (default: all :data:`FIT_PARAMETERS`),
     clipped into their bounds."""
     keys = [key for key, _, _ in FIT_PARAMETERS] if keys is None else keys
-    return [min(max(cohort_value(cohort, key), lo), hi) for key, lo, hi in _bounds(keys)]
-
-
-def cohort_value(cohort, key: str) -> float:
-    """The value of one key of ``Cohort.with_fit`` in ``cohort``: ``"<name>.location"``,
-    ``"<name>.scale"``, ``"drive.<name>"`` or ``"practice.<field>"``."""
-    head, _, tail = key.partition(".")
-    if head == "drive":
-        return float(cohort.drive_variation[tail])
-    if head == "practice":
-        return float(cohort.practice[tail])
-    return float(getattr(cohort.distributions[head], tail))
+    return [min(max(cohort.fit_value(key), lo), hi) for key, lo, hi in _bounds(keys)]
 
 
 def evaluate(cohort, seeds, n_participants, protocol, *, dt, jobs) -> tuple[pd.DataFrame, ...]:
@@ -411,13 +400,11 @@ def warm_start(path: Path | str):
     fit = json.loads(Path(path).read_text())["fit"]
     known = {}
     for key, value in fit.items():
-        name, _, field = key.partition(".")
-        if (
-            (name in PRIOR_COHORT.distributions and field in ("location", "scale"))
-            or (name == "drive" and field in PRIOR_COHORT.drive_variation)
-            or (name == "practice" and field in PRIOR_COHORT.practice)
-        ):
-            known[key] = value
+        try:
+            PRIOR_COHORT.fit_value(key)
+        except ValueError:
+            continue  # no longer a parameter of the cohort
+        known[key] = value
     return PRIOR_COHORT.with_fit(known)
 
 

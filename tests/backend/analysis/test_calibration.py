@@ -139,6 +139,12 @@ def test_calibration_file_is_read_and_its_version_checked(tmp_path):
         load_cohort(path)
     with pytest.raises(ValueError, match="unknown cohort parameter"):
         PRIOR_COHORT.with_fit({"nonsense.location": 1.0})
+    # fit_value reads back what with_fit wrote, for every kind of key
+    for key, value in fit.items():
+        assert cohort.fit_value(key) == value
+    for key in ("nonsense.location", "curve_cut.low", "drive.nonsense", "practice"):
+        with pytest.raises(ValueError, match="unknown cohort parameter"):
+            PRIOR_COHORT.fit_value(key)
 
 
 @pytest.mark.parametrize(
