@@ -4,7 +4,8 @@ Answers every `vehicle/state` with a `GuidanceCommand` (same payload size, torqu
 echoes the state's `seq` and `t`, from the subscriber's callback, on a publisher with the
 controller's settings. No law, no safety layer, no second thread: what is left is zenoh,
 the Python callback and the machine. `--direct` answers in zenoh's own network thread
-(`Callback(indirect=False)`) instead of zenoh-python's default callback thread.
+(`controller.zenoh_session.in_network_thread`, as the rig nodes do) instead of
+zenoh-python's default callback thread.
 
     .venv/bin/python benchmarks/zenoh_echo.py --rig benchecho --listen tcp/127.0.0.1:17552
 
@@ -26,6 +27,7 @@ from controller.messages import GuidanceCommand
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
     VEHICLE_STATE,
+    in_network_thread,
     key,
     make_config,
     real_time_publisher,
@@ -58,7 +60,7 @@ def main() -> int:
             seq, t = SEQ_AND_T.unpack_from(sample.payload.to_bytes())
             publisher.put(GuidanceCommand(seq, t, 0.0, "MAN").to_bytes())
 
-        handler = zenoh.handlers.Callback(on_state, indirect=False) if args.direct else on_state
+        handler = in_network_thread(on_state) if args.direct else on_state
         session.declare_subscriber(key(args.rig, VEHICLE_STATE), handler)
         while not stop.wait(0.5):
             pass

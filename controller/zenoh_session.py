@@ -315,18 +315,47 @@ def open_session(zenoh_settings: ZenohSettings, *, node: str | None = None) -> z
     return zenoh.open(make_config(zenoh_settings, node=node))
 
 
+def keep_thread_state() -> None:
+    """Keep the calling thread's Python thread state for the life of the thread.
+
+    A thread that Python did not start (zenoh's network threads) gets a thread state from
+    `PyGILState_Ensure` each time it calls into Python, and `PyGILState_Release` deletes
+    it again at the end of the call: on CPython 3.11 a new thread state and its 16 KB
+    frame stack, one `mmap` and one `munmap` per message (strace: one each per state), and
+    a `munmap` in a process with more threads on more cores makes the kernel flush their
+    address translations too. One `PyGILState_Ensure` never released keeps the thread
+    state (its counter never drops back to 0), so later calls only take the interpreter.
+    Call it with the interpreter held, once per thread; harmless in a Python thread.
+    """
+    import ctypes
+
+    ctypes.pythonapi.PyGILState_Ensure()
+
+
 def in_network_thread(callback):
     """A subscriber handler that runs `callback` in zenoh's own network thread.
 
     zenoh-python's default hands each sample to a Python thread of its own, one more wake-up
     and interpreter hand-over per message; for the rig's 1 kHz keys that hop is a good part
     of the round trip (`benchmarks/bench_rig.py`). The callback must be quick and must not
-    block: it holds up the link's other messages while it runs. (`indirect` is marked
-    unstable in zenoh-python; without it, the default handler.)
+    block: it holds up the link's other messages while it runs. Each network thread keeps
+    its Python thread state from its first message on (`keep_thread_state`: without it,
+    every message made and freed one, which cost more CPU than the hop saved). (`indirect`
+    is marked unstable in zenoh-python; without it, the default handler.)
     """
+    import threading
+
     import zenoh
 
+    kept = threading.local()
+
+    def run(sample: zenoh.Sample) -> None:
+        if not hasattr(kept, "state"):
+            keep_thread_state()
+            kept.state = True
+        callback(sample)
+
     try:
-        return zenoh.handlers.Callback(callback, indirect=False)
+        return zenoh.handlers.Callback(run, indirect=False)
     except TypeError:
         return callback

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import json
+import threading
 import time
 
 import pytest
 import zenoh
-from server_harness import wait_for
+from server_harness import free_port, wait_for
 
 from backend.core.config import ZenohSettings
-from controller.zenoh_session import NODE_ENDPOINTS, key, make_config
+from controller.zenoh_session import NODE_ENDPOINTS, in_network_thread, key, make_config
 
 
 def endpoints(config: zenoh.Config, path: str):
@@ -106,3 +107,31 @@ def test_default_network_finds_each_other_in_any_start_order(monkeypatch):
         sim.declare_subscriber(name, lambda s: got["sim"].append(b"x"))
         publisher = backend.declare_publisher(name)
         assert wait_for(lambda: (publisher.put(b"go"), bool(got["controller"] and got["sim"]))[1])
+
+
+def test_a_network_thread_keeps_its_python_thread_state():
+    """A callback in zenoh's network thread (`in_network_thread`) sees its thread's
+    `threading.local` values of the messages before: the thread's Python state lives on,
+    instead of being made and freed per message."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    listener = ZenohSettings(listen=[endpoint], connect=[])
+    dialler = ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
+    name = key("testrig-thread", "vehicle/state")
+    seen = threading.local()
+    counts: dict[int, int] = {}
+    python_threads = {thread.ident for thread in threading.enumerate()}
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        seen.count = getattr(seen, "count", 0) + 1
+        counts[threading.get_ident()] = seen.count
+
+    with zenoh.open(make_config(listener)) as a, zenoh.open(make_config(dialler)) as b:
+        b.declare_subscriber(name, in_network_thread(on_sample))
+        publisher = a.declare_publisher(name)
+        assert wait_for(lambda: (publisher.put(b"first"), bool(counts))[1])
+        before = sum(counts.values())
+        for _ in range(200):
+            publisher.put(b"state")
+        assert wait_for(lambda: sum(counts.values()) >= before + 200)
+    assert not set(counts) & python_threads  # zenoh's own threads, not Python's
+    assert max(counts.values()) > 1
