@@ -15,7 +15,11 @@ One server drives one rig (``settings.rig``). A trial run goes
 
 Telemetry arriving while a run is active goes to its file through the
 :class:`~backend.recorder.Recorder`. A run's end is handled ``trial_grace`` seconds after the
-rig reports it, so that telemetry still in flight is kept. At start-up :meth:`Lab.recover`
+rig reports it, so that telemetry still in flight is kept, and later while the recording has
+not yet reached the final status's time and rows still come (a server short of CPU works off
+its telemetry after the status, although the rig sends the last rows first), for at most
+``TELEMETRY_CATCH_UP`` seconds; a recording that ends short all the same is marked in the
+run's health (``missing_end_s``). At start-up :meth:`Lab.recover`
 finalises every half-written file and marks runs the previous process left open as
 ``ended_early`` / ``interrupted``.
 
@@ -72,6 +76,15 @@ __all__ = ["Lab"]
 log = logging.getLogger(__name__)
 
 RIG_ACTIONS = ("stop", "abort", "estop", "reset")
+
+TELEMETRY_CATCH_UP = 30.0
+"""Longest a run's end waits for its recording to reach the final status's time [s]."""
+
+TELEMETRY_STALLED = 5.0
+"""An ending run stops waiting for its recording after this long without new rows [s]."""
+
+CATCH_UP_POLL = 0.1
+"""How often an ending run looks whether its recording has caught up [s]."""
 
 
 class Lab:
@@ -348,14 +361,40 @@ class Lab:
     # -- ending ----------------------------------------------------------------------------
 
     def _end_run_later(self, active: RunMonitor, end_state: str, message: str) -> None:
-        """End the run ``trial_grace`` s from now, so that telemetry in flight is kept."""
+        """End the run ``trial_grace`` s from now, so that telemetry in flight is kept, or
+        once the recording reaches the final status's time, if that is later (at most
+        ``TELEMETRY_CATCH_UP`` s later)."""
+        give_up = time.monotonic() + self.settings.server.trial_grace + TELEMETRY_CATCH_UP
+        self._later(self.settings.server.trial_grace, active, end_state, message, give_up)
+
+    def _later(
+        self, delay: float, active: RunMonitor, end_state: str, message: str, give_up: float
+    ) -> None:
         timer = threading.Timer(
-            self.settings.server.trial_grace, self._end_run, args=(active, end_state, message)
+            delay, self._end_run_when_recorded, args=(active, end_state, message, give_up)
         )
         timer.daemon = True
         self._timers = [t for t in self._timers if t.is_alive()]
         self._timers.append(timer)
         timer.start()
+
+    def _end_run_when_recorded(
+        self, active: RunMonitor, end_state: str, message: str, give_up: float
+    ) -> None:
+        status = active.final_status
+        behind = status is not None and not self.recorder.covers(status.t)
+        now = time.monotonic()
+        coming = self.recorder.idle_for(now) < TELEMETRY_STALLED
+        if behind and coming and now < give_up and not self._stop.is_set():
+            self._later(CATCH_UP_POLL, active, end_state, message, give_up)
+            return
+        if behind:
+            log.warning(
+                "run %s ends with its recording short of its end at t = %.2f s",
+                active.rig_trial_id,
+                status.t,
+            )
+        self._end_run(active, end_state, message)
 
     def _end_run(self, active: RunMonitor, end_state: str, message: str) -> None:
         with self._lock:
@@ -393,7 +432,9 @@ class Lab:
         return run_health.drive_health(
             active.counters_before,
             run_health.node_counters(dict(self.health)),
-            run_health.telemetry_counters(frame["t"].to_numpy(), flags),
+            run_health.telemetry_counters(
+                frame["t"].to_numpy(), flags, end_time=status.t if status is not None else None
+            ),
             unguided_time=status.unguided_time if status is not None else None,
             forced_zero_time=status.forced_zero_time if status is not None else None,
             refused_messages=sum(self.refused.values()) - active.refused_before,

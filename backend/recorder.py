@@ -20,6 +20,7 @@ import logging
 import math
 import os
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,10 @@ class Recorder:
         self._lock = threading.Lock()
         self._writer: TelemetryStreamWriter | None = None
         self._t_last: float | None = None
+        self._interval = 0.0
+        """The interval between the last two recorded rows [s]."""
+        self._last_write: float | None = None
+        """When rows were last appended [monotonic s]; None before the first."""
         self.missing_columns: set[str] = set()
         """Telemetry columns the rig did not send (recorded as NaN)."""
         self.rejected_batches = 0
@@ -88,7 +93,22 @@ class Recorder:
             path = self.data_dir / f"{relative_stem}.parquet"
             self._writer = TelemetryStreamWriter(path, metadata, batch_rows=FLUSH_ROWS)
             self._t_last = None
+            self._interval = 0.0
+            self._last_write = None
             return path
+
+    def covers(self, t: float) -> bool:
+        """Whether the open recording has reached trial time ``t`` [s], to within one
+        sample interval (the rig's last row of a trial may come up to one before its
+        final status's time)."""
+        with self._lock:
+            last = self._t_last
+            return last is not None and last >= t - 1.5 * self._interval
+
+    def idle_for(self, now: float) -> float:
+        """Seconds since rows were last appended at monotonic ``now`` (inf before any)."""
+        with self._lock:
+            return math.inf if self._last_write is None else now - self._last_write
 
     def write(self, batch: Telemetry) -> int:
         """Append a telemetry batch to the open recording; returns rows appended."""
@@ -120,7 +140,10 @@ class Recorder:
                 writer.append(record)
                 t = record.get("t")
                 if isinstance(t, float) and math.isfinite(t):
+                    if self._t_last is not None:
+                        self._interval = t - self._t_last
                     self._t_last = t
+            self._last_write = time.monotonic()
             return len(batch.rows)
 
     def _time_problem(self, batch: Telemetry) -> str | None:

@@ -4,7 +4,8 @@ Three sources, each as exact as it can be:
 
 - the drive's own telemetry file: the rows whose ``safety_flags`` carry each
   ``controller.messages.GuidanceFlags`` bit (saturated, rate-limited, watchdog, e-stop,
-  invalid input, stale torque, width mismatch) and the gaps in its 100 Hz time line;
+  invalid input, stale torque, width mismatch), the gaps in its 100 Hz time line and the
+  time from its last row to the drive's end (the final status);
 - the sim's final status of the drive: the time without a fresh guidance torque
   (``unguided_time``) and the time the safety layer forced it to zero (``forced_zero_time``);
 - the nodes' cumulative counters (late steps, resyncs, dropped or malformed messages,
@@ -56,6 +57,7 @@ THRESHOLDS: dict[str, tuple[float, float]] = {
     "unguided_time_s": (0.1, 1.0),
     "forced_zero_time_s": (0.1, 1.0),
     "longest_gap_s": (0.05, 0.5),
+    "missing_end_s": (0.05, 0.5),
     "gaps": (0, 10),
     "rows_stale_torque": (10, 100),
     "rows_watchdog": (0, 10),
@@ -85,6 +87,7 @@ WORDS: dict[str, str] = {
     "unguided_time_s": "s without a fresh guidance torque",
     "forced_zero_time_s": "s of torque forced to zero by the safety layer",
     "longest_gap_s": "s longest gap in the recording",
+    "missing_end_s": "s of the drive's end missing from the recording",
     "gaps": "gaps in the recording",
     "rows_stale_torque": "rows with a stale torque",
     "rows_watchdog": "rows with the watchdog ramping the torque down",
@@ -124,10 +127,18 @@ def node_counters(health: Mapping[str, tuple[Any, float]]) -> dict[str, float]:
     return out
 
 
-def telemetry_counters(t: np.ndarray, flags: np.ndarray | None) -> dict[str, float]:
+def telemetry_counters(
+    t: np.ndarray, flags: np.ndarray | None, end_time: float | None = None
+) -> dict[str, float]:
     """Rows per safety flag, and the recording's gaps: intervals longer than 1.5 times the
-    median sample interval (``gaps``) and the longest interval [s] (``longest_gap_s``)."""
+    median sample interval (``gaps``), the longest interval [s] (``longest_gap_s``) and,
+    given the drive's ``end_time`` (its final status's time [s]), how much of its end the
+    recording lacks (``missing_end_s``: from the last row to the end; up to one sample
+    interval is normal)."""
     out: dict[str, float] = {"rows": float(len(t))}
+    if end_time is not None and math.isfinite(end_time):
+        last = float(t[-1]) if len(t) else 0.0
+        out["missing_end_s"] = max(0.0, end_time - last)
     if flags is not None and len(flags):
         bits = np.asarray(flags, dtype=np.int64)
         for name, flag in FLAG_COUNTERS.items():

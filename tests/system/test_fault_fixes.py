@@ -264,3 +264,43 @@ def test_run_hands_the_zenoh_endpoints_to_the_backend_too() -> None:
         argv = list(specs[name].argv)
         assert argv[argv.index("--connect") + 1] == "tcp/10.0.0.2:7447", name
         assert argv[argv.index("--rig") + 1] == "rig1", name
+
+
+def test_a_run_ends_once_its_recording_reaches_the_final_status(tmp_path: Path) -> None:
+    # A server short of CPU works off its telemetry after the final status (they come on
+    # different threads): the run waits for the rows still coming and records all of them.
+    lab, active = _lab_with_running_run(tmp_path)
+    lab.settings.server.trial_grace = 0.0
+    lab.on_telemetry(_batch(0.0, 500))  # t 0 .. 4.99
+    lab.on_status(TrialStatus("R1", "finished", t=9.0))
+    for start in range(500, 900, 100):  # the rest, late, while the run is ending
+        time.sleep(0.15)
+        assert lab.active_run_id() == active.run_id
+        lab.on_telemetry(_batch(start * 0.01, 100))  # the last row at 8.99 s
+    wait_for(lambda: lab.active_run_id() is None, 5, "the run to end", period=0.01)
+    with session_scope(lab.factory) as db:
+        run = db.get(TrialRun, active.run_id)
+        assert (run.status, run.rows) == ("finished", 900)
+        assert math.isclose(run.health["counters"]["missing_end_s"], 0.01)
+        assert "missing_end_s" not in {p["counter"] for p in run.health["problems"]}
+    frame, _ = read_telemetry(tmp_path / run.telemetry_path)
+    assert np.allclose(frame["t"].to_numpy(), np.arange(900) * 0.01)
+
+
+def test_a_recording_that_stops_short_is_marked_in_the_runs_health(
+    tmp_path: Path, monkeypatch
+) -> None:
+    import backend.lab as lab_module
+
+    monkeypatch.setattr(lab_module, "TELEMETRY_STALLED", 0.5)
+    lab, active = _lab_with_running_run(tmp_path)
+    lab.settings.server.trial_grace = 0.0
+    lab.on_telemetry(_batch(0.0, 500))
+    lab.on_status(TrialStatus("R1", "finished", t=9.0))  # rows after 4.99 s never come
+    wait_for(lambda: lab.active_run_id() is None, 5, "the run to end", period=0.01)
+    with session_scope(lab.factory) as db:
+        run = db.get(TrialRun, active.run_id)
+        assert run.rows == 500
+        assert math.isclose(run.health["counters"]["missing_end_s"], 4.01)
+        problems = {p["counter"]: p for p in run.health["problems"]}
+        assert problems["missing_end_s"]["level"] == "bad"
