@@ -32,6 +32,12 @@ the frame back, i.e. once SwiftShader has drawn it). The run prints each hop's p
 GPU composites, without the read-back); ``--trace FILE`` writes a Chrome trace of the first
 one-screen measurement.
 
+**Renderer:** WebGL runs on SwiftShader here, so the page draws with its 2D canvas (no GPU:
+Chromium composites in software and would read every WebGL frame back);
+``--variant renderer=webgl`` measures the WebGL renderer beside it. With ``--compositing
+gpu`` Chromium also rasterises the 2D canvas on SwiftShader as if it were a GPU, which no
+display PC does (a real GPU would run WebGL): measure ``renderer=webgl`` there.
+
 **Before and after in one run:** ``--baseline DIR`` (a checkout of an earlier version, e.g.
 ``git worktree add --detach DIR COMMIT``) runs that version's viewer beside this one; the
 two are measured alternately, ``--repeat`` times each (medians printed at the end), both
@@ -248,9 +254,10 @@ def run_display(context, urls, seconds: float, trace: Path | None = None):
     """Per page: its log over ``seconds`` (applied [(seq, issued, callback, stamp, done) ms],
     received [(seq, arrival, viewer took, viewer sent) ms], frames), its clock's offset
     from ours (offset, ±) [s], the browser's CPU [s] and frames of all pages, and where the
-    page draws (its thread, "worker" or "main", and a worker's clock bracketed against the
-    page's [ms], None on the main thread). With ``trace``, a Chrome trace of the first page's
-    measurement (it costs CPU: its figures are not comparable)."""
+    page draws (its thread, "worker" or "main", a worker's clock bracketed against the
+    page's [ms], None on the main thread, and its renderer, "2d" or "webgl"). With
+    ``trace``, a Chrome trace of the first page's measurement (it costs CPU: its figures
+    are not comparable)."""
     pages = []
     for url in urls:
         page = context.new_page()
@@ -282,7 +289,8 @@ def run_display(context, urls, seconds: float, trace: Path | None = None):
         logs = [
             page.evaluate(
                 "() => { const r = window.steerlabDisplay; return [r.applied.splice(0), "
-                "r.received.splice(0), r.frames, [r.thread ?? 'main', r.workerClock ?? null]]; }"
+                "r.received.splice(0), r.frames, [r.thread ?? 'main', r.workerClock ?? null, "
+                "r.drawing ?? 'webgl']]; }"
             )
             for page in pages
         ]
@@ -664,7 +672,9 @@ def main() -> int:
                 for window, result in runs
             ]
             offsets += [result[index][3] for _, result in runs]
-            threads.setdefault(version, set()).update(result[index][5][0] for _, result in runs)
+            threads.setdefault(version, set()).update(
+                f"{result[index][5][0]} ({result[index][5][2]})" for _, result in runs
+            )
             brackets += [result[index][5][1] for _, result in runs if result[index][5][1]]
             name = f"{version}: {what}" + (f", {SCREENS[index]}" if pages > 1 else "")
             rows.append((name, median_figures(per_run)))
@@ -684,7 +694,7 @@ def main() -> int:
         )
     if threads:
         print(
-            "pages drew in: "
+            "pages drew in (with): "
             + "; ".join(f"{v}: {' and '.join(sorted(t))}" for v, t in threads.items())
         )
     if brackets:

@@ -7,17 +7,21 @@ and orbit controls that anyone at the page can use, it moves the camera only whe
 message arrives (no motion between updates) and its camera messages share one windowed
 queue with the experimenter's GUI and geometry.
 
-- ``GET /display?screen=left|centre|right&token=T``: one full-window WebGL canvas
+- ``GET /display?screen=left|centre|right&token=T``: one full-window canvas
   (``frontend/templates/display.html`` and the :data:`SCRIPTS`) with no controls; input on
   the page changes nothing. A worker of the page draws on the canvas's OffscreenCanvas and
-  holds the socket, so that the page's main thread (where Chromium's software compositor
-  reads every frame back) never delays a pose. ``screens=left,centre,right`` instead draws
-  those screens side by side on one canvas (a viewport each, left to right in that order):
-  one page and one WebGL context for a PC that drives several projectors as one desktop.
+  holds the socket, so that the page's main thread never delays a pose. It draws with
+  WebGL2 where WebGL runs on a GPU and with a 2D canvas where it runs in software (no GPU:
+  Chromium then composites in software, reads every WebGL frame back and makes the
+  drawing thread wait for it; a 2D canvas needs no read-back); ``renderer=2d|webgl``
+  overrides that. ``screens=left,centre,right`` instead draws those screens side by side
+  on one canvas (a viewport each, left to right in that order): one page and one context
+  for a PC that drives several projectors as one desktop.
 - ``GET /display/scene?token=T``: the static geometry (the ground; the road, its markings
   and posts in chunks of about :data:`CHUNK_LENGTH` m, of which a page draws only those in
-  its view and fog) and the light, as JSON; a page fetches it once, and again only when
-  the road, the lane width or the light changes.
+  its view and fog; each flat layer of a chunk also as its outline polygon, which the 2D
+  canvas fills) and the light, as JSON; a page fetches it once, and again only when the
+  road, the lane width or the light changes.
 - ``WS /display/ws?token=T&screen=S`` (or ``&screens=A,B,C``): the yaw offset and field of
   view of the page's screens, what the screens show, and then the newest pose
   :data:`SENDS_PER_FRAME` times per frame of the display's rate ``rate_hz`` (60 Hz by
@@ -74,10 +78,10 @@ two and the next none (a pose skipped, a frame with no new one); at two, every f
 pose at most half a frame old."""
 
 
-SCRIPTS = ("display", "display_worker", "display_view")
+SCRIPTS = ("display", "display_worker", "display_view", "display_2d", "display_webgl")
 """The page's scripts (``frontend/static/js/NAME.js``): the page, the worker that draws it
-off the page's main thread, and the drawing itself (run by the worker, or by the page in a
-browser without OffscreenCanvas)."""
+off the page's main thread, the drawing itself (run by the worker, or by the page in a
+browser without OffscreenCanvas) and its two renderers, a 2D canvas and WebGL2."""
 
 
 @dataclass(frozen=True)
@@ -154,8 +158,9 @@ CHUNK_LENGTH = 100.0
 """Length of road in one drawn chunk [m]: the page draws only the chunks it can see."""
 
 
-def _chunk(vertices, layers) -> dict[str, Any]:
-    """One chunk as JSON-ready data: ``layers`` are face arrays indexing ``vertices``."""
+def _chunk(vertices, layers, outlines) -> dict[str, Any]:
+    """One chunk as JSON-ready data: ``layers`` are face arrays indexing ``vertices``,
+    ``outlines`` index arrays of the flat layers' outline polygons."""
     used = np.unique(np.concatenate([f.ravel() for f in layers]))
     local = np.full(int(used.max()) + 1, -1, dtype=np.int64)
     local[used] = np.arange(used.size)
@@ -167,6 +172,7 @@ def _chunk(vertices, layers) -> dict[str, Any]:
         "radius": math.ceil(radius * 1e3) / 1e3,  # whole millimetres, never inside a vertex
         "vertices": points.ravel().tolist(),
         "layers": [local[f].ravel().tolist() for f in layers],
+        "outlines": [local[o].tolist() for o in outlines],
     }
 
 
@@ -181,7 +187,9 @@ def display_scene(
     flat [x0, y0, z0, x1, …] in metres (world frame, z up) and its ``layers`` are flat
     vertex indices of triangles, counter-clockwise from the visible side, in drawing order
     (names in ``layers`` at the top level): the road surface, the two lane markings, the
-    delineator posts standing in it. Also the light's colours, fog and sky.
+    delineator posts standing in it. A chunk's ``outlines`` are the flat layers' outline
+    polygons (vertex indices up one side and back down the other, counter-clockwise from
+    above), for a renderer that fills polygons. Also the light's colours, fog and sky.
     """
     half = 0.5 * float(lane_width)
     if not chunk_length > 0.0:
@@ -203,10 +211,14 @@ def display_scene(
     first[-1] = stations.size - 1
     chunks = []
     for a, b in itertools.pairwise(first):
-        offset, layers, vertices = 0, [], []
+        offset, layers, vertices, outlines = 0, [], [], []
         for strip_vertices, strip_faces in strips:
             vertices.append(strip_vertices[2 * a : 2 * b + 2])
             layers.append(strip_faces[2 * a : 2 * b] - 2 * a + offset)
+            # A strip's vertices alternate right, left at each station: its outline runs
+            # up the right side and back down the left.
+            here = np.arange(b - a + 1)
+            outlines.append(offset + np.concatenate([2 * here, 2 * here[::-1] + 1]))
             offset += 2 * (b - a + 1)
         last = b == stations.size - 1
         inside = (post_s >= stations[a]) & ((post_s < stations[b]) | last)
@@ -218,7 +230,7 @@ def display_scene(
             layers.append(local + offset)
         else:
             layers.append(np.zeros((0, 3), dtype=np.int64))
-        chunk = _chunk(np.concatenate(vertices), layers)
+        chunk = _chunk(np.concatenate(vertices), layers, outlines)
         chunk["s"] = [float(stations[a]), float(stations[b])]
         chunks.append(chunk)
     ground_vertices, ground_faces = scene.ground_plane(road)

@@ -22,6 +22,8 @@ const options = {
   // to right in that order (one page and one WebGL context for a PC driving several
   // projectors).
   screens: params.get("screens") || "",
+  // renderer=2d|webgl: what draws (display_view.js chooses by default).
+  renderer: params.get("renderer") || "",
 };
 // Render scale: the canvas draws this share of the window's pixels in each direction and
 // the browser stretches the picture to the window (0.25-1; 1 by default). For a display PC

@@ -1,5 +1,6 @@
 """The participant screens in Debian's headless Chromium: only the road (drawn in a worker,
-or on the page's thread where there is no OffscreenCanvas), three yaw-offset views of one
+or on the page's thread where there is no OffscreenCanvas; with a 2D canvas, as WebGL runs
+in software here, and the same picture with WebGL when asked), three yaw-offset views of one
 pose, and a camera that follows a scripted state sequence frame by frame.
 
 The scripted states come from another process over real zenoh; the page's own log
@@ -82,6 +83,24 @@ def test_participant_page_shows_the_road_and_nothing_else(browser_context, repla
         assert day[5, WIDTH // 2][2] > day[5, WIDTH // 2][0] + 40, "expected a blue sky on top"
         road = day[HEIGHT - 6, WIDTH // 2 - 20 : WIDTH // 2 + 20].mean(axis=0)
         assert np.ptp(road) < 20 and 40 < road.mean() < 90, f"expected asphalt, got {road}"
+        # Software WebGL here: the page draws with a 2D canvas (no read-back of a WebGL
+        # frame). The WebGL renderer, asked for, draws the same picture from the same scene.
+        assert page.evaluate("() => window.steerlabDisplay.drawing") == "2d"
+        gl_page = browser_context.new_page()
+        gl_page.goto(display.url("centre") + "&renderer=webgl")
+        gl_page.wait_for_function(READY, timeout=90_000)
+        gl_page.wait_for_timeout(500)
+        assert gl_page.evaluate("() => window.steerlabDisplay.drawing") == "webgl"
+        webgl = _pixels(gl_page.screenshot(path=str(SCREENSHOTS / "display_centre_webgl.png")))
+        gl_page.close()
+        # Two projections (the GPU pipeline's matrices, the 2D canvas's own on the CPU):
+        # they differ only along edges (anti-aliasing, the fog's band).
+        assert np.abs(webgl - day).mean() < 2.0
+        assert (np.abs(webgl - day).max(axis=2) > 40).mean() < 0.02
+        # The lane's two edge lines show on either side below the horizon (and asphalt
+        # in the bottom rows, above: the road is drawn up to the eye, clipped behind it).
+        lines = np.flatnonzero(day[3 * HEIGHT // 4].min(axis=1) > 180)
+        assert lines.size and lines.min() < WIDTH // 2 < lines.max(), "expected both edge lines"
         # It draws in a worker, whose clock is the page's (the latency benchmark relies on it).
         page.wait_for_function("() => window.steerlabDisplay.workerClock !== null")
         thread, (low, high) = page.evaluate(
@@ -205,6 +224,15 @@ def test_three_screens_show_yaw_offset_views_of_one_pose(browser_context, replay
                 "() => [window.steerlabDisplay.views, window.steerlabDisplay.chunks]"
             )
             together = _pixels(page.screenshot(path=str(SCREENSHOTS / "display_wide.png")))
+            # WebGL's viewports: the same three views.
+            wide_url = viewer.display.url().replace("?", f"?screens={','.join(names)}&")
+            page.goto(wide_url + "&renderer=webgl")
+            page.wait_for_function(READY, timeout=90_000)
+            page.wait_for_function(
+                f"() => Math.abs(window.steerlabDisplay.camera.t - {f.t}) < 1e-9", timeout=30_000
+            )
+            assert page.evaluate("() => window.steerlabDisplay.drawing") == "webgl"
+            webgl_together = _pixels(page.screenshot())
         finally:
             wide.close()
         assert [view["screen"] for view in views] == names
@@ -217,6 +245,8 @@ def test_three_screens_show_yaw_offset_views_of_one_pose(browser_context, replay
             wide_drawn[screen.name] = (view, set(view["drawn"]), chunks)
             third = together[:, index * WIDTH : (index + 1) * WIDTH]
             assert np.abs(third - images[screen.name]).mean() < 2.0, f"{screen.name} differs"
+            webgl_third = webgl_together[:, index * WIDTH : (index + 1) * WIDTH]
+            assert np.abs(webgl_third - third).mean() < 2.0, f"{screen.name} differs in WebGL"
         data = httpx.get(viewer.display.url().replace("/display?", "/display/scene?")).json()
         bad = httpx.get(viewer.display.url().replace("?", "?screens=left,left&"))
         assert bad.status_code == 404

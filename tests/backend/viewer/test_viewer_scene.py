@@ -325,3 +325,26 @@ def test_display_chunks_hold_the_whole_road_once_inside_their_circles(paper_road
     assert data["chunks"][0]["s"][0] == 0.0 and data["chunks"][-1]["s"][1] == paper_road.length
     assert all(a["s"][1] == b["s"][0] for a, b in itertools.pairwise(data["chunks"]))
     assert min(lengths) >= 90.0 and max(lengths) <= 110.0
+
+
+def test_display_outlines_bound_the_flat_layers_triangles(paper_road):
+    """Each chunk's outline of a flat layer (what the 2D canvas fills) runs through every
+    vertex of that layer once and encloses the area of its triangles (shoelace formula over
+    the outline against the triangles' own areas), counter-clockwise from above."""
+    from backend.viewer.display import display_scene
+
+    data = display_scene(paper_road, 3.0)
+    flat = len(data["layers"]) - 1  # the posts stand up: no outline
+    for chunk in data["chunks"]:
+        points = np.asarray(chunk["vertices"]).reshape(-1, 3)[:, :2]
+        assert len(chunk["outlines"]) == flat
+        for layer, outline in enumerate(chunk["outlines"]):
+            faces = np.asarray(chunk["layers"][layer]).reshape(-1, 3)
+            assert sorted(outline) == sorted(set(faces.ravel().tolist()))
+            x, y = points[outline].T
+            area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+            a, b, c = (points[faces[:, k]] for k in range(3))
+            u, v = b - a, c - a
+            triangles = 0.5 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+            assert np.all(triangles > 0.0)
+            assert area == pytest.approx(float(triangles.sum()), rel=1e-6)

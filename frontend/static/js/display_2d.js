@@ -1,0 +1,204 @@
+// The participant's screen drawn with a Canvas 2D context: the scene's flat layers as
+// polygons projected on the CPU, painted in order, then the posts, then the fog.
+//
+// Why not WebGL where there is no GPU: Chromium's software compositor reads every WebGL
+// frame back from the renderer before it can show it, and the thread that drew waits for
+// that read-back (~13 ms a frame here); a pose that arrives meanwhile waits with it. A 2D
+// canvas without a GPU is rasterised by Skia straight into the memory the compositor
+// shows: nothing to read back. The scene is flat (ground, road, two markings, all at
+// z ≈ 0) but for the posts, so painting in order needs no depth buffer: each layer
+// covers the one before, and nothing flat can hide a post (a ray that meets the ground
+// before a post passes below the post's foot).
+//
+// makeCanvas2d(canvas) returns the renderer display_view.js drives (null where the canvas
+// has no 2D context): build(sceneData) → what draw needs; draw(width, height, views,
+// clear) paints each view in its viewport ({left, right, camera, basis, lens, chunks} with
+// camera.eye, the camera's world axes and tan of its half angles).
+
+const NEAR = 0.5; // m, as display_view.js's NEAR: polygons are clipped at this depth
+const SKY_ROWS = 24; // colour stops of the sky, as display_view.js's sky strip
+const FOG_STOPS = 12; // colour stops of the fog band below the horizon
+
+const css = (c, alpha = 1) => `rgba(${c[0]},${c[1]},${c[2]},${alpha})`;
+
+export function makeCanvas2d(canvas) {
+  const context = canvas.getContext("2d", { alpha: false });
+  if (!context) return null;
+
+  function build(data) {
+    const posts = data.layers.length - 1; // the last layer stands up; the others lie flat
+    return {
+      ground: css(data.ground.colour),
+      colours: data.layers.map((l) => css(l.colour)),
+      sky: data.sky,
+      fog: data.fog,
+      chunks: data.chunks.map((chunk) => ({
+        world: Float64Array.from(chunk.vertices),
+        view: new Float64Array(chunk.vertices.length), // camera coordinates, per view
+        outlines: chunk.outlines.map((o) => Int32Array.from(o)),
+        posts: Int32Array.from(chunk.layers[posts]),
+      })),
+      posts,
+      gradients: new Map(),
+    };
+  }
+
+  // A chunk's vertices in the view's camera coordinates: right, up, depth [m].
+  function toView(chunk, eye, { right, up, forward }) {
+    const { world, view } = chunk;
+    for (let i = 0; i < world.length; i += 3) {
+      const dx = world[i] - eye[0], dy = world[i + 1] - eye[1], dz = world[i + 2] - eye[2];
+      view[i] = dx * right[0] + dy * right[1] + dz * right[2];
+      view[i + 1] = dx * up[0] + dy * up[1] + dz * up[2];
+      view[i + 2] = dx * forward[0] + dy * forward[1] + dz * forward[2];
+    }
+  }
+
+  // Adds the polygon of `count` vertex indices from `indices[start]` on (camera
+  // coordinates in `view`) to the path, clipped to depth ≥ NEAR (Sutherland-Hodgman,
+  // which a single plane leaves a correct polygon for any outline) and projected.
+  function trace(view, indices, start, count, p) {
+    let first = true;
+    const put = (x, y, z) => {
+      const sx = p.cx + (x / z) * p.sx, sy = p.cy - (y / z) * p.sy;
+      if (first) context.moveTo(sx, sy);
+      else context.lineTo(sx, sy);
+      first = false;
+    };
+    let j = indices[start + count - 1] * 3;
+    let inFront = view[j + 2] >= NEAR;
+    for (let k = start; k < start + count; k += 1) {
+      const i = indices[k] * 3;
+      const nowInFront = view[i + 2] >= NEAR;
+      if (nowInFront !== inFront) {
+        const t = (NEAR - view[j + 2]) / (view[i + 2] - view[j + 2]);
+        put(view[j] + t * (view[i] - view[j]), view[j + 1] + t * (view[i + 1] - view[j + 1]), NEAR);
+      }
+      if (nowInFront) put(view[i], view[i + 1], view[i + 2]);
+      j = i;
+      inFront = nowInFront;
+    }
+    if (!first) context.closePath();
+  }
+
+  // The row [px] at which the ground's points `distance` m from the eye show, on the
+  // screen's centre column (elevation −asin(h / d) from an eye h above the ground).
+  function groundRow(distance, eyeHeight, pitch, p) {
+    const elevation = -Math.asin(Math.min(eyeHeight / distance, 1));
+    return p.cy - Math.tan(elevation - pitch) * p.sy;
+  }
+
+  // The sky's and the fog's gradients of a view, made once per viewport, lens and eye
+  // height (the camera's pitch is fixed; only its yaw and position change).
+  function gradients(scene, camera, p, width, height, horizon) {
+    const key = `${width} ${height} ${p.sx} ${camera.pitch} ${camera.eye[2]}`;
+    const kept = scene.gradients.get(key);
+    if (kept) return kept;
+    if (scene.gradients.size > 16) scene.gradients.clear();
+    const made = { sky: null, fog: null };
+    // The sky: colour stops at the rows where the gradient reaches each share of the way
+    // from the horizon's colour to the top's (the colour rises with the elevation to the
+    // power 0.6, up to 0.8 rad), interpolated between them down the screen.
+    const skyTop = p.cy - Math.tan(0.8 - camera.pitch) * p.sy;
+    if (horizon > 0) {
+      const style = context.createLinearGradient(0, horizon, 0, Math.min(skyTop, horizon - 1));
+      for (let row = 0; row <= SKY_ROWS; row += 1) {
+        const share = row / SKY_ROWS;
+        const at = p.cy - Math.tan(0.8 * share ** (1 / 0.6) - camera.pitch) * p.sy;
+        const mix = scene.sky.horizon.map((h, c) => Math.round(h + share * (scene.sky.top[c] - h)));
+        style.addColorStop(Math.min(Math.max((horizon - at) / (horizon - skyTop), 0), 1), css(mix));
+      }
+      made.sky = { style };
+    }
+    // The fog: a band from the horizon down to where the ground is fog.near away, its
+    // opacity the fog's share at each row's distance (on the centre column; towards the
+    // sides a row lies up to 1/cos(half the field of view) farther, where fog is a little
+    // thinner than it should be).
+    const [near, far] = [scene.fog.near, scene.fog.far];
+    const bottom = groundRow(near, camera.eye[2], camera.pitch, p);
+    if (bottom > horizon + 0.01 && horizon < height) {
+      const style = context.createLinearGradient(0, horizon, 0, bottom);
+      for (let stop = 0; stop <= FOG_STOPS; stop += 1) {
+        const share = 1 - stop / FOG_STOPS;
+        const row = groundRow(near + share * (far - near), camera.eye[2], camera.pitch, p);
+        style.addColorStop(Math.min(Math.max((row - horizon) / (bottom - horizon), 0), 1), css(scene.fog.colour, share));
+      }
+      made.fog = { style, bottom };
+    }
+    scene.gradients.set(key, made);
+    return made;
+  }
+
+  function drawView(scene, view, width, height) {
+    const { camera, basis, lens, chunks } = view;
+    const p = { cx: width / 2, cy: height / 2, sx: width / 2 / lens.tanHalfWidth, sy: height / 2 / lens.tanHalfHeight };
+    const horizon = p.cy - Math.tan(-camera.pitch) * p.sy;
+
+    const { sky, fog } = gradients(scene, camera, p, width, height, horizon);
+    if (sky) {
+      context.fillStyle = sky.style;
+      context.fillRect(0, 0, width, horizon);
+    }
+    // The ground: everything below the horizon.
+    context.fillStyle = scene.ground;
+    context.fillRect(0, horizon, width, height - horizon);
+
+    for (const index of chunks) toView(scene.chunks[index], camera.eye, basis);
+    for (let layer = 0; layer < scene.posts; layer += 1) {
+      context.beginPath();
+      for (const index of chunks) {
+        const chunk = scene.chunks[index];
+        const outline = chunk.outlines[layer];
+        if (outline.length) trace(chunk.view, outline, 0, outline.length, p);
+      }
+      context.fillStyle = scene.colours[layer];
+      context.fill();
+    }
+    // The posts: their faces that look towards the eye, in one path (the union of a box's
+    // front faces is its outline; all posts are one colour).
+    context.beginPath();
+    for (const index of chunks) {
+      const { view: v, world: w, posts } = scene.chunks[index];
+      for (let k = 0; k < posts.length; k += 3) {
+        const a = posts[k] * 3, b = posts[k + 1] * 3, c = posts[k + 2] * 3;
+        // Counter-clockwise from outside: the face shows when its normal faces the eye.
+        const ux = w[b] - w[a], uy = w[b + 1] - w[a + 1], uz = w[b + 2] - w[a + 2];
+        const tx = w[c] - w[a], ty = w[c + 1] - w[a + 1], tz = w[c + 2] - w[a + 2];
+        const nx = uy * tz - uz * ty, ny = uz * tx - ux * tz, nz = ux * ty - uy * tx;
+        const e = camera.eye;
+        if (nx * (e[0] - w[a]) + ny * (e[1] - w[a + 1]) + nz * (e[2] - w[a + 2]) <= 0) continue;
+        trace(v, posts, k, 3, p);
+      }
+    }
+    context.fillStyle = scene.colours[scene.posts];
+    context.fill();
+
+    if (fog) {
+      context.fillStyle = fog.style;
+      context.fillRect(0, horizon, width, fog.bottom - horizon);
+    }
+  }
+
+  function draw(width, height, views, scene, clear) {
+    if (canvas.width !== width || canvas.height !== height) {
+      canvas.width = width;
+      canvas.height = height;
+    }
+    if (!views) { // each view paints all of its viewport, sky and ground
+      context.fillStyle = css(clear);
+      context.fillRect(0, 0, width, height);
+      return;
+    }
+    for (const view of views) {
+      context.save();
+      context.beginPath();
+      context.rect(view.left, 0, view.right - view.left, height);
+      context.clip(); // no view draws into its neighbour's
+      context.translate(view.left, 0);
+      drawView(scene, view, view.right - view.left, height);
+      context.restore();
+    }
+  }
+
+  return { kind: "2d", antialias: true, build, drop() {}, draw };
+}
