@@ -4,13 +4,14 @@ Listens on `steerlab/{rig}/health/*` until every required node (default: sim and
 controller) has published a health message, or the timeout passes. Used as the docker
 health check of the rig service and handy on a lab PC to see that a rig is up.
 
-It also warns (without failing) when a rig node runs on the normal scheduler and its last
-health window shows a timing tail: states left unanswered, more than `LATE_STEPS_LIMIT`
-late steps, or a state → torque round trip p99 above `ROUND_TRIP_P99_LIMIT_MS`. CPython
+It also warns (without failing) when a rig node runs on the normal scheduler and shows a
+timing tail, in its last health window or since it started: states left unanswered, more
+than `LATE_STEPS_LIMIT` late steps, or (last window) a state → torque round trip p99
+above `ROUND_TRIP_P99_LIMIT_MS`. CPython
 on a busy PC cannot promise the 1 kHz loop more (`docs/rig.md`, "Timing and safety");
-the cure is a core of its own or `--realtime-priority`; without those rights, with
-autogroup on, the heavy work beside the rig (the browser) in a session of its own at a
-lower autogroup niceness.
+the cure is a core of its own or `--realtime-priority`; without those rights, the console's
+3D view paused during drives and, with autogroup on, the heavy work beside the rig (the
+browser) in a session of its own at a lower autogroup niceness.
 """
 
 from __future__ import annotations
@@ -39,6 +40,13 @@ def timing_warnings(seen: dict[str, dict]) -> list[str]:
         p99 = sim.get("round_trip_p99_ms")
         if isinstance(p99, (int, float)) and p99 > ROUND_TRIP_P99_LIMIT_MS:
             tails.append(f"state -> torque p99 {p99:.1f} ms")
+        # the whole life of the node, so that a tail of a drive that has ended still shows
+        total_steps = sim.get("steps") or 0
+        total_late = sim.get("late_steps") or 0
+        if sim.get("unanswered_states"):
+            tails.append(f"{sim['unanswered_states']} states unanswered since the sim started")
+        if total_steps and total_late / total_steps > LATE_STEPS_LIMIT:
+            tails.append(f"{total_late} of {total_steps} sim steps late since it started")
     normal = [
         node
         for node in ("sim", "controller")
@@ -46,13 +54,16 @@ def timing_warnings(seen: dict[str, dict]) -> list[str]:
     ]
     if not tails or not normal:
         return []
-    without_rights = ""
+    without_rights = (
+        " Without those rights: pause the 3D view in the console's session page during "
+        "drives (its Pause button: drawn in software it takes most of a core)"
+    )
     if autogroup_enabled():
-        without_rights = (
-            " Without those rights: start the browser (and any other heavy work) in a session "
-            "of its own at a lower autogroup niceness: steerlab background -- firefox URL "
-            '(docs/rig.md, "Sessions count first").'
+        without_rights += (
+            ", and start the browser (and any other heavy work) in a session of its own at a "
+            "lower autogroup niceness: steerlab background -- firefox URL"
         )
+    without_rights += ' (docs/rig.md, "What a lab PC should do").'
     return [
         f"warning: {' and '.join(normal)} on the normal scheduler, and the rig shows a tail "
         f"({'; '.join(tails)}). Give the rig a core of its own (isolcpus / taskset) or run "

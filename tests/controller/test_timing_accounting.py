@@ -113,3 +113,10 @@ def test_rig_health_warns_about_a_tail_on_the_normal_scheduler_only():
         {"sim": {"unanswered_window": 3, "realtime_priority": 10}, "controller": {}}
     )
     assert "controller on the normal scheduler" in warning and "3 states unanswered" in warning
+    assert "Pause button" in warning
+    # a tail of a drive that has ended: the last window is quiet, the totals are not
+    ended = {**quiet, "steps": 300_000, "late_steps": 6000, "unanswered_states": 12}
+    [warning] = timing_warnings({"sim": {**ended, "realtime_priority": 0}})
+    assert "12 states unanswered since the sim started" in warning
+    assert "6000 of 300000 sim steps late since it started" in warning
+    assert timing_warnings({"sim": {**quiet, "steps": 300_000, "late_steps": 100}}) == []

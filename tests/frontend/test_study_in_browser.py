@@ -464,5 +464,15 @@ def test_session_page_embeds_the_3d_view(lab, browser):
     canvas = page.frame_locator("#viewer-frame").locator("canvas").first
     expect(canvas).to_be_visible()
     assert httpx.get(lab.viewer_origin, timeout=10).status_code == 401  # no token, no view
+    # Paused, the frame draws nothing (a blank page), also after a reload; shown again, the view.
+    page.locator("#viewer-pause").click()
+    expect(frame).to_have_attribute("src", "about:blank")
+    expect(frame).to_be_hidden()
+    expect(page.locator("#viewer-paused")).to_be_visible()
+    page.reload()
+    expect(frame).to_have_attribute("src", "about:blank")
+    page.locator("#viewer-pause").click()
+    expect(frame).to_have_attribute("src", lab.viewer_url)
+    expect(canvas).to_be_visible()
     # no screenshot here: capturing software-rendered WebGL takes ~10 s on this machine
     context.close()

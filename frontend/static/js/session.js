@@ -600,6 +600,8 @@ function viewUrl(port) {
   return `${location.protocol}//${host.includes(":") ? `[${host}]` : host}:${port}/?token=${token}`;
 }
 
+const VIEWER_PAUSED_KEY = "steerlab.viewerPaused";
+
 function setupViewer() {
   const frame = $("viewer-frame");
   if (root.dataset.viewerEnabled !== "true") {
@@ -609,8 +611,24 @@ function setupViewer() {
   }
   const url = viewUrl(root.dataset.viewerPort);
   $("viewer-link").href = url;
+  // Paused (kept per browser), the frame holds a blank page: the view's software rendering
+  // takes most of a CPU core, which a rig on the same PC may need (docs/rig.md).
+  const paused = () => localStorage.getItem(VIEWER_PAUSED_KEY) === "true";
+  const pause = $("viewer-pause");
+  const show = () => {
+    const off = paused();
+    frame.src = off ? "about:blank" : url;
+    frame.style.display = off ? "none" : "";
+    $("viewer-paused").hidden = !off;
+    pause.textContent = off ? "Show" : "Pause";
+    pause.hidden = false;
+  };
+  pause.addEventListener("click", () => {
+    localStorage.setItem(VIEWER_PAUSED_KEY, String(!paused()));
+    show();
+  });
   // a cross-origin probe: it resolves (opaquely) when the view answers, and fails when not
-  fetch(url, { mode: "no-cors", cache: "no-store" }).then(() => { frame.src = url; }).catch(() => {
+  fetch(url, { mode: "no-cors", cache: "no-store" }).then(show).catch(() => {
     frame.replaceWith(el("div", { class: "viewer-frame viewer-off" },
       el("p", {}, "The 3D view does not answer at ", el("code", {}, url), "."),
       el("p", { class: "small" }, "Start it with ", el("code", {}, "steerlab view"), " (steerlab run starts it with the lab).")));
