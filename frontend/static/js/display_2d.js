@@ -10,18 +10,17 @@
 // covers the one before, and nothing flat can hide a post (a ray that meets the ground
 // before a post passes below the post's foot).
 //
-// makeCanvas2d(canvas) returns the renderer display_view.js drives (null where the canvas
-// has no 2D context): build(sceneData) → what draw needs; draw(width, height, views,
-// clear) paints each view in its viewport ({left, right, camera, basis, lens, chunks} with
-// camera.eye, the camera's world axes and tan of its half angles).
+// makeCanvas2d(canvas, { near }) returns the renderer display_view.js drives (null where the
+// canvas has no 2D context): build(sceneData) → what draw needs; draw(width, height, views,
+// built, clear) paints each view in its viewport ({left, right, camera, basis, lens, sky,
+// chunks}: camera.eye, the camera's world axes, tan of its half angles, the sky's rows of
+// colour and the chunks to draw), or the clear colour alone without views.
 
-const NEAR = 0.5; // m, as display_view.js's NEAR: polygons are clipped at this depth
-const SKY_ROWS = 24; // colour stops of the sky, as display_view.js's sky strip
 const FOG_STOPS = 12; // colour stops of the fog band below the horizon
 
 const css = (c, alpha = 1) => `rgba(${c[0]},${c[1]},${c[2]},${alpha})`;
 
-export function makeCanvas2d(canvas) {
+export function makeCanvas2d(canvas, { near: NEAR }) {
   const context = canvas.getContext("2d", { alpha: false });
   if (!context) return null;
 
@@ -90,24 +89,22 @@ export function makeCanvas2d(canvas) {
 
   // The sky's and the fog's gradients of a view, made once per viewport, lens and eye
   // height (the camera's pitch is fixed; only its yaw and position change).
-  function gradients(scene, camera, p, width, height, horizon) {
+  function gradients(scene, camera, rows, p, width, height, horizon) {
     const key = `${width} ${height} ${p.sx} ${camera.pitch} ${camera.eye[2]}`;
     const kept = scene.gradients.get(key);
     if (kept) return kept;
     if (scene.gradients.size > 16) scene.gradients.clear();
     const made = { sky: null, fog: null };
-    // The sky: colour stops at the rows where the gradient reaches each share of the way
-    // from the horizon's colour to the top's (the colour rises with the elevation to the
-    // power 0.6, up to 0.8 rad), interpolated between them down the screen.
-    const skyTop = p.cy - Math.tan(0.8 - camera.pitch) * p.sy;
+    // The sky: a colour stop at each of the view's rows of colour, interpolated between.
+    const skyTop = p.cy - rows[rows.length - 1] * p.cy;
     if (horizon > 0) {
       const style = context.createLinearGradient(0, horizon, 0, Math.min(skyTop, horizon - 1));
-      for (let row = 0; row <= SKY_ROWS; row += 1) {
-        const share = row / SKY_ROWS;
-        const at = p.cy - Math.tan(0.8 * share ** (1 / 0.6) - camera.pitch) * p.sy;
+      rows.forEach((level, row) => {
+        const share = row / (rows.length - 1);
+        const at = p.cy - level * p.cy;
         const mix = scene.sky.horizon.map((h, c) => Math.round(h + share * (scene.sky.top[c] - h)));
         style.addColorStop(Math.min(Math.max((horizon - at) / (horizon - skyTop), 0), 1), css(mix));
-      }
+      });
       made.sky = { style };
     }
     // The fog: a band from the horizon down to where the ground is fog.near away, its
@@ -130,11 +127,10 @@ export function makeCanvas2d(canvas) {
   }
 
   function drawView(scene, view, width, height) {
-    const { camera, basis, lens, chunks } = view;
+    const { camera, basis, lens, sky: rows, chunks } = view;
     const p = { cx: width / 2, cy: height / 2, sx: width / 2 / lens.tanHalfWidth, sy: height / 2 / lens.tanHalfHeight };
-    const horizon = p.cy - Math.tan(-camera.pitch) * p.sy;
-
-    const { sky, fog } = gradients(scene, camera, p, width, height, horizon);
+    const horizon = p.cy - rows[0] * p.cy;
+    const { sky, fog } = gradients(scene, camera, rows, p, width, height, horizon);
     if (sky) {
       context.fillStyle = sky.style;
       context.fillRect(0, 0, width, horizon);

@@ -37,6 +37,9 @@ import { isSoftwareRenderer, makeWebgl, webglRendererName } from "/display/displ
 const MAX_EXTRAPOLATION = 0.1; // s: beyond this a missing update freezes the view
 const CLOCK_RELAX = 0.05; // ms per pose: lets the clock offset follow a sim that runs slow
 const LOOK_DISTANCE = 50.0; // m, as scene.driver_camera
+// What both renderers draw alike: nothing nearer than NEAR (nothing of the car is drawn, so
+// nothing is nearer than the road), and a sky of SKY_ROWS + 1 rows of colour (skyRows).
+const VIEW = { near: 0.5, skyRows: 24 };
 // Ours: how long before its next frame is due a page asks the viewer for the newest state
 // ("fresh"). A pose takes 1-2 ms from the viewer to the page here (benchmarks/bench_display.py,
 // its socket hop), so at 4 ms it arrives before the frame; the pump's own sends still come.
@@ -112,6 +115,19 @@ function basisOf({ yaw, pitch }) {
   return { right, up, forward };
 }
 
+// The sky's rows of colour on a view, from the horizon up: row k is where the colour is k /
+// skyRows of the way from the horizon's to the top's (it rises with the elevation to the
+// power 0.6, up to 0.8 rad), as a height on the screen (−1 its bottom, 1 its top); the
+// renderers interpolate the colour between rows and paint the ground below the horizon.
+function skyRows(camera, lens) {
+  const rows = new Float32Array(VIEW.skyRows + 1);
+  for (let row = 0; row <= VIEW.skyRows; row += 1) {
+    const elevation = 0.8 * (row / VIEW.skyRows) ** (1 / 0.6);
+    rows[row] = Math.tan(elevation - camera.pitch) / lens.tanHalfHeight;
+  }
+  return rows;
+}
+
 // tan of half the screen's horizontal and vertical field of view.
 function lensOf(screen, aspect) {
   const tanHalfWidth = Math.tan((screen.fov_deg * Math.PI) / 360);
@@ -153,7 +169,8 @@ function draw(cameras) {
     const left = Math.round((index * width) / cameras.length);
     const right = Math.round(((index + 1) * width) / cameras.length);
     const lens = lensOf(screens[index], (right - left) / height);
-    return { left, right, camera, basis: basisOf(camera), lens, chunks: visibleChunks(camera, lens.tanHalfWidth) };
+    return { left, right, camera, basis: basisOf(camera), lens, sky: skyRows(camera, lens),
+      chunks: visibleChunks(camera, lens.tanHalfWidth) };
   }) : null;
   renderer.draw(width, height, views, scene && scene.drawn, clear);
   return views ? views.map((view) => view.chunks) : [];
@@ -269,10 +286,10 @@ function connect() {
 // where it runs on a GPU and the 2D canvas where it does not (see the top of this file).
 function chooseRenderer(asked, webglName) {
   if (asked === "webgl" || (asked !== "2d" && webglName !== null && !isSoftwareRenderer(webglName))) {
-    const webgl = makeWebgl(canvas, webglName);
+    const webgl = makeWebgl(canvas, VIEW, webglName);
     if (webgl) return webgl;
   }
-  return makeCanvas2d(canvas);
+  return makeCanvas2d(canvas, VIEW);
 }
 
 // Runs the screen on `canvas` (an HTMLCanvasElement or an OffscreenCanvas) for the page's

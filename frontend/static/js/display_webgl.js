@@ -7,13 +7,11 @@
 // shader per pixel; and multisampling is left off when WebGL runs on a software renderer,
 // where it doubled a frame's CPU time (measured at 640×360).
 //
-// makeWebgl(canvas) returns the renderer display_view.js drives (null without WebGL2), with
-// the interface of display_2d.js's.
+// makeWebgl(canvas, { near, skyRows }, rendererName) returns the renderer display_view.js
+// drives (null without WebGL2), with the interface of display_2d.js's.
 
-const NEAR = 0.5; // m, as display_view.js's
 const FAR = 6000.0; // m
 const SOFTWARE_RENDERER = /swiftshader|llvmpipe|softpipe|software/i;
-const SKY_ROWS = 24; // rows of the sky strip, evenly spaced in colour
 
 // What WebGL draws with here, from a throwaway context: multisampling costs little on a GPU
 // and much of the frame on a software renderer.
@@ -29,7 +27,7 @@ export function webglRendererName() {
 
 export const isSoftwareRenderer = (name) => name !== null && SOFTWARE_RENDERER.test(name);
 
-export function makeWebgl(canvas, renderer = webglRendererName()) {
+export function makeWebgl(canvas, { near, skyRows }, renderer = webglRendererName()) {
   const antialias = renderer !== null && !isSoftwareRenderer(renderer);
   const gl = canvas.getContext("webgl2", { antialias, alpha: false, desynchronized: true });
   if (!gl) return null;
@@ -73,22 +71,18 @@ void main() {
   fragment = vec4(mix(colour, fogColour, fog), 1.0);
 }`);
 
-  // The sky: a strip of SKY_ROWS + 1 rows from the horizon up, each row at the elevation
-  // where the gradient reaches its share of the way from the horizon's colour to the top's
-  // (the colour rises with the elevation to the power 0.6, up to 0.8 rad), and a last row
-  // above the screen; colours are interpolated between rows, so each pixel costs no more
-  // than a copy. The ground covers what is below the horizon.
+  // The sky: a strip of the view's rows of colour (display_view.js's skyRows) and a last
+  // row above the screen; colours are interpolated between rows, so each pixel costs no
+  // more than a copy. The ground covers what is below the horizon.
   const skyProgram = program(`#version 300 es
-uniform float pitch;
-uniform float tanHalfFov;
+uniform float rowHeight[${skyRows + 1}];
 uniform vec3 top;
 uniform vec3 horizon;
 out vec3 skyColour;
 void main() {
   int row = gl_VertexID / 2;
-  float share = min(float(row) / float(${SKY_ROWS}), 1.0);
-  float elevation = 0.8 * pow(share, 1.0 / 0.6);
-  float ndcY = row > ${SKY_ROWS} ? 3.0 : tan(elevation - pitch) / tanHalfFov;
+  float share = min(float(row) / float(${skyRows}), 1.0);
+  float ndcY = row > ${skyRows} ? 3.0 : rowHeight[row];
   skyColour = mix(horizon, top, share);
   gl_Position = vec4(gl_VertexID % 2 == 0 ? -1.0 : 1.0, ndcY, 0.0, 1.0);
 }`, `#version 300 es
@@ -102,7 +96,7 @@ void main() {
   const meshUniforms = Object.fromEntries(
     ["view", "projection", "colour", "fogColour", "fogRange"].map((n) => [n, gl.getUniformLocation(meshProgram, n)]));
   const skyUniforms = Object.fromEntries(
-    ["pitch", "tanHalfFov", "top", "horizon"].map((n) => [n, gl.getUniformLocation(skyProgram, n)]));
+    ["rowHeight", "top", "horizon"].map((n) => [n, gl.getUniformLocation(skyProgram, n)]));
   const skyVao = gl.createVertexArray();
   const rgb = (c) => c.map((v) => v / 255);
 
@@ -165,7 +159,7 @@ void main() {
   }
 
   function projectionMatrix({ tanHalfWidth, tanHalfHeight }) {
-    const a = (FAR + NEAR) / (NEAR - FAR), b = (2 * FAR * NEAR) / (NEAR - FAR);
+    const a = (FAR + near) / (near - FAR), b = (2 * FAR * near) / (near - FAR);
     return new Float32Array([1 / tanHalfWidth, 0, 0, 0, 0, 1 / tanHalfHeight, 0, 0, 0, 0, a, -1, 0, 0, b, 0]);
   }
 
@@ -180,16 +174,15 @@ void main() {
     }
   }
 
-  function drawView(scene, { camera, basis, lens, chunks }) {
+  function drawView(scene, { camera, basis, lens, sky, chunks }) {
     gl.disable(gl.DEPTH_TEST);
     gl.enable(gl.CULL_FACE);
     gl.useProgram(skyProgram);
-    gl.uniform1f(skyUniforms.pitch, camera.pitch);
-    gl.uniform1f(skyUniforms.tanHalfFov, lens.tanHalfHeight);
+    gl.uniform1fv(skyUniforms.rowHeight, sky);
     gl.uniform3fv(skyUniforms.top, scene.sky.top);
     gl.uniform3fv(skyUniforms.horizon, scene.sky.horizon);
     gl.bindVertexArray(skyVao);
-    gl.drawArrays(gl.TRIANGLE_STRIP, 0, 2 * (SKY_ROWS + 2));
+    gl.drawArrays(gl.TRIANGLE_STRIP, 0, 2 * (skyRows + 2));
 
     gl.useProgram(meshProgram);
     gl.uniformMatrix4fv(meshUniforms.view, false, viewMatrix(camera.eye, basis));
