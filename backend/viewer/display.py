@@ -158,9 +158,10 @@ CHUNK_LENGTH = 100.0
 """Length of road in one drawn chunk [m]: the page draws only the chunks it can see."""
 
 
-def _chunk(vertices, layers, outlines) -> dict[str, Any]:
+def _chunk(vertices, layers, outlines, posts) -> dict[str, Any]:
     """One chunk as JSON-ready data: ``layers`` are face arrays indexing ``vertices``,
-    ``outlines`` index arrays of the flat layers' outline polygons."""
+    ``outlines`` index arrays of the flat layers' outline polygons, ``posts`` one index
+    array of corners per post."""
     used = np.unique(np.concatenate([f.ravel() for f in layers]))
     local = np.full(int(used.max()) + 1, -1, dtype=np.int64)
     local[used] = np.arange(used.size)
@@ -173,6 +174,7 @@ def _chunk(vertices, layers, outlines) -> dict[str, Any]:
         "vertices": points.ravel().tolist(),
         "layers": [local[f].ravel().tolist() for f in layers],
         "outlines": [local[o].tolist() for o in outlines],
+        "posts": [local[p].tolist() for p in posts],
     }
 
 
@@ -189,7 +191,8 @@ def display_scene(
     (names in ``layers`` at the top level): the road surface, the two lane markings, the
     delineator posts standing in it. A chunk's ``outlines`` are the flat layers' outline
     polygons (vertex indices up one side and back down the other, counter-clockwise from
-    above), for a renderer that fills polygons. Also the light's colours, fog and sky.
+    above) and its ``posts`` each post's corners (a convex solid), for a renderer that fills
+    polygons. Also the light's colours, fog and sky.
     """
     half = 0.5 * float(lane_width)
     if not chunk_length > 0.0:
@@ -222,15 +225,17 @@ def display_scene(
             offset += 2 * (b - a + 1)
         last = b == stations.size - 1
         inside = (post_s >= stations[a]) & ((post_s < stations[b]) | last)
+        corners = []
         if inside.any():
             posts = post_faces[inside].reshape(-1, 3)
             used = np.unique(posts)
             local = np.searchsorted(used, posts)
             vertices.append(post_vertices[used])
             layers.append(local + offset)
+            corners = [np.unique(faces) + offset for faces in local.reshape(inside.sum(), -1)]
         else:
             layers.append(np.zeros((0, 3), dtype=np.int64))
-        chunk = _chunk(np.concatenate(vertices), layers, outlines)
+        chunk = _chunk(np.concatenate(vertices), layers, outlines, corners)
         chunk["s"] = [float(stations[a]), float(stations[b])]
         chunks.append(chunk)
     ground_vertices, ground_faces = scene.ground_plane(road)

@@ -8,7 +8,7 @@
 // shows: nothing to read back. The scene is flat (ground, road, two markings, all at
 // z ≈ 0) but for the posts, so painting in order needs no depth buffer: each layer
 // covers the one before, and nothing flat can hide a post (a ray that meets the ground
-// before a post passes below the post's foot).
+// before a post passes below the post's foot). A post is painted as its box's outline.
 //
 // makeCanvas2d(canvas, { near }) returns the renderer display_view.js drives (null where the
 // canvas has no 2D context): build(sceneData) → what draw needs; draw(width, height, views,
@@ -25,7 +25,7 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
   if (!context) return null;
 
   function build(data) {
-    const posts = data.layers.length - 1; // the last layer stands up; the others lie flat
+    const posts = data.layers.length - 1; // the last layer, the posts, stands up
     return {
       ground: css(data.ground.colour),
       colours: data.layers.map((l) => css(l.colour)),
@@ -35,7 +35,7 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
         world: Float64Array.from(chunk.vertices),
         view: new Float64Array(chunk.vertices.length), // camera coordinates, per view
         outlines: chunk.outlines.map((o) => Int32Array.from(o)),
-        posts: Int32Array.from(chunk.layers[posts]),
+        posts: chunk.posts.map((corners) => Int32Array.from(corners)),
       })),
       posts,
       gradients: new Map(),
@@ -58,26 +58,64 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
   // which a single plane leaves a correct polygon for any outline) and projected.
   function trace(view, indices, start, count, p) {
     let first = true;
-    const put = (x, y, z) => {
-      const sx = p.cx + (x / z) * p.sx, sy = p.cy - (y / z) * p.sy;
-      if (first) context.moveTo(sx, sy);
-      else context.lineTo(sx, sy);
-      first = false;
-    };
     let j = indices[start + count - 1] * 3;
     let inFront = view[j + 2] >= NEAR;
     for (let k = start; k < start + count; k += 1) {
       const i = indices[k] * 3;
       const nowInFront = view[i + 2] >= NEAR;
-      if (nowInFront !== inFront) {
-        const t = (NEAR - view[j + 2]) / (view[i + 2] - view[j + 2]);
-        put(view[j] + t * (view[i] - view[j]), view[j + 1] + t * (view[i + 1] - view[j + 1]), NEAR);
+      for (let pass = nowInFront === inFront ? 1 : 0; pass < (nowInFront ? 2 : 1); pass += 1) {
+        let x, y, z;
+        if (pass === 0) { // where the edge crosses the near plane
+          const t = (NEAR - view[j + 2]) / (view[i + 2] - view[j + 2]);
+          x = view[j] + t * (view[i] - view[j]);
+          y = view[j + 1] + t * (view[i + 1] - view[j + 1]);
+          z = NEAR;
+        } else {
+          x = view[i]; y = view[i + 1]; z = view[i + 2];
+        }
+        const sx = p.cx + (x / z) * p.sx, sy = p.cy - (y / z) * p.sy;
+        if (first) context.moveTo(sx, sy);
+        else context.lineTo(sx, sy);
+        first = false;
       }
-      if (nowInFront) put(view[i], view[i + 1], view[i + 2]);
       j = i;
       inFront = nowInFront;
     }
     if (!first) context.closePath();
+  }
+
+  // Adds a post to the path: the convex hull (Andrew's monotone chain) of its corners'
+  // projections, or, where some corner is nearer than NEAR, of the corners beyond it and
+  // the points where the lines between corners cross it (the box cut at the near plane).
+  const hullPoints = [];
+  const hull = [];
+  function tracePost(view, corners, p) {
+    hullPoints.length = 0;
+    const project = (x, y, z) => hullPoints.push([p.cx + (x / z) * p.sx, p.cy - (y / z) * p.sy]);
+    for (let a = 0; a < corners.length; a += 1) {
+      const i = corners[a] * 3;
+      if (view[i + 2] >= NEAR) project(view[i], view[i + 1], view[i + 2]);
+      for (let b = a + 1; b < corners.length; b += 1) {
+        const j = corners[b] * 3;
+        if ((view[i + 2] >= NEAR) === (view[j + 2] >= NEAR)) continue;
+        const t = (NEAR - view[i + 2]) / (view[j + 2] - view[i + 2]);
+        project(view[i] + t * (view[j] - view[i]), view[i + 1] + t * (view[j + 1] - view[i + 1]), NEAR);
+      }
+    }
+    if (hullPoints.length < 3) return;
+    hullPoints.sort((u, w) => u[0] - w[0] || u[1] - w[1]);
+    const turn = (o, u, w) => (u[0] - o[0]) * (w[1] - o[1]) - (u[1] - o[1]) * (w[0] - o[0]);
+    hull.length = 0;
+    for (const pass of [hullPoints, hullPoints.slice().reverse()]) {
+      const start = hull.length;
+      for (const point of pass) {
+        while (hull.length >= start + 2 && turn(hull[hull.length - 2], hull[hull.length - 1], point) <= 0) hull.pop();
+        hull.push(point);
+      }
+      hull.pop(); // each chain's last point starts the other
+    }
+    hull.forEach(([x, y], k) => (k === 0 ? context.moveTo(x, y) : context.lineTo(x, y)));
+    context.closePath();
   }
 
   // The row [px] at which the ground's points `distance` m from the eye show, on the
@@ -150,21 +188,12 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
       context.fillStyle = scene.colours[layer];
       context.fill();
     }
-    // The posts: their faces that look towards the eye, in one path (the union of a box's
-    // front faces is its outline; all posts are one colour).
+    // The posts: each the outline of its box, the convex hull of its corners on the screen
+    // (all posts are one colour, so their order does not matter).
     context.beginPath();
     for (const index of chunks) {
-      const { view: v, world: w, posts } = scene.chunks[index];
-      for (let k = 0; k < posts.length; k += 3) {
-        const a = posts[k] * 3, b = posts[k + 1] * 3, c = posts[k + 2] * 3;
-        // Counter-clockwise from outside: the face shows when its normal faces the eye.
-        const ux = w[b] - w[a], uy = w[b + 1] - w[a + 1], uz = w[b + 2] - w[a + 2];
-        const tx = w[c] - w[a], ty = w[c + 1] - w[a + 1], tz = w[c + 2] - w[a + 2];
-        const nx = uy * tz - uz * ty, ny = uz * tx - ux * tz, nz = ux * ty - uy * tx;
-        const e = camera.eye;
-        if (nx * (e[0] - w[a]) + ny * (e[1] - w[a + 1]) + nz * (e[2] - w[a + 2]) <= 0) continue;
-        trace(v, posts, k, 3, p);
-      }
+      const { view: v, posts } = scene.chunks[index];
+      for (const corners of posts) tracePost(v, corners, p);
     }
     context.fillStyle = scene.colours[scene.posts];
     context.fill();

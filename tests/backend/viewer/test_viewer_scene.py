@@ -348,3 +348,20 @@ def test_display_outlines_bound_the_flat_layers_triangles(paper_road):
             triangles = 0.5 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
             assert np.all(triangles > 0.0)
             assert area == pytest.approx(float(triangles.sum()), rel=1e-6)
+
+
+def test_display_posts_list_each_posts_corners(paper_road):
+    """Each chunk's ``posts`` are the corners of its posts, one box each: together exactly
+    the vertices of the posts layer's triangles, eight per post, and each post's triangles
+    use only its own corners."""
+    from backend.viewer.display import display_scene
+
+    data = display_scene(paper_road, 3.0)
+    total = 0
+    for chunk in data["chunks"]:
+        faces = np.asarray(chunk["layers"][-1]).reshape(-1, 12, 3)
+        assert len(chunk["posts"]) == len(faces)
+        for corners, post in zip(chunk["posts"], faces, strict=True):
+            assert len(corners) == 8 and sorted(corners) == sorted(set(post.ravel().tolist()))
+        total += len(faces)
+    assert total == 2 * (int(paper_road.length // 50.0) + 1)
