@@ -238,7 +238,8 @@ def display_scene(
         chunk = _chunk(np.concatenate(vertices), layers, outlines, corners)
         chunk["s"] = [float(stations[a]), float(stations[b])]
         chunks.append(chunk)
-    ground_vertices, ground_faces = scene.ground_plane(road)
+    # The ground reaches beyond the fog's end from anywhere on the road: no edge of it shows.
+    ground_vertices, ground_faces = scene.ground_plane(road, margin=light.fog_far + 100.0)
     return {
         "road": road.name,
         "lane_width": float(lane_width),
