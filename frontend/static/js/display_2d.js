@@ -25,7 +25,6 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
   if (!context) return null;
 
   function build(data) {
-    const posts = data.layers.length - 1; // the last layer, the posts, stands up
     return {
       ground: css(data.ground.colour),
       colours: data.layers.map((l) => css(l.colour)),
@@ -37,7 +36,7 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
         outlines: chunk.outlines.map((o) => Int32Array.from(o)),
         posts: chunk.posts.map((corners) => Int32Array.from(corners)),
       })),
-      posts,
+      postLayer: data.layers.length - 1, // the last layer, the posts, stands up
       gradients: new Map(),
     };
   }
@@ -53,14 +52,13 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
     }
   }
 
-  // Adds the polygon of `count` vertex indices from `indices[start]` on (camera
-  // coordinates in `view`) to the path, clipped to depth ≥ NEAR (Sutherland-Hodgman,
+  // Adds the polygon of vertex `indices` (camera coordinates in `view`) to the path, clipped to depth ≥ NEAR (Sutherland-Hodgman,
   // which a single plane leaves a correct polygon for any outline) and projected.
-  function trace(view, indices, start, count, p) {
+  function trace(view, indices, p) {
     let first = true;
-    let j = indices[start + count - 1] * 3;
+    let j = indices[indices.length - 1] * 3;
     let inFront = view[j + 2] >= NEAR;
-    for (let k = start; k < start + count; k += 1) {
+    for (let k = 0; k < indices.length; k += 1) {
       const i = indices[k] * 3;
       const nowInFront = view[i + 2] >= NEAR;
       for (let pass = nowInFront === inFront ? 1 : 0; pass < (nowInFront ? 2 : 1); pass += 1) {
@@ -178,12 +176,12 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
     context.fillRect(0, horizon, width, height - horizon);
 
     for (const index of chunks) toView(scene.chunks[index], camera.eye, basis);
-    for (let layer = 0; layer < scene.posts; layer += 1) {
+    for (let layer = 0; layer < scene.postLayer; layer += 1) {
       context.beginPath();
       for (const index of chunks) {
         const chunk = scene.chunks[index];
         const outline = chunk.outlines[layer];
-        if (outline.length) trace(chunk.view, outline, 0, outline.length, p);
+        if (outline.length) trace(chunk.view, outline, p);
       }
       context.fillStyle = scene.colours[layer];
       context.fill();
@@ -195,7 +193,7 @@ export function makeCanvas2d(canvas, { near: NEAR }) {
       const { view: v, posts } = scene.chunks[index];
       for (const corners of posts) tracePost(v, corners, p);
     }
-    context.fillStyle = scene.colours[scene.posts];
+    context.fillStyle = scene.colours[scene.postLayer];
     context.fill();
 
     if (fog) {
