@@ -1,8 +1,7 @@
 // The participant's screen page: one full-window canvas, drawn by display_view.js in a
 // worker (display_worker.js) on the canvas's OffscreenCanvas, so that nothing the page's
-// main thread does (its compositing, which without a GPU reads every WebGL frame back
-// there and waits for it) delays a pose on its way to a frame; where a browser has no
-// OffscreenCanvas, the same code draws on this thread.
+// main thread does (its compositing, its other tasks) delays a pose on its way to a frame;
+// where a browser has no OffscreenCanvas, the same code draws on this thread.
 // The page reads no input: nothing on it can be clicked, and what it shows is chosen by
 // the experimenter's console only.
 //
@@ -19,7 +18,7 @@ const options = {
   token: params.get("token") || "",
   screen: params.get("screen") || "",
   // screens=left,centre,right: one canvas across the window, a viewport per screen, left
-  // to right in that order (one page and one WebGL context for a PC driving several
+  // to right in that order (one page and one drawing context for a PC driving several
   // projectors).
   screens: params.get("screens") || "",
   // renderer=2d|webgl: what draws (display_view.js chooses by default).
