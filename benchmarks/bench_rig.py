@@ -530,6 +530,7 @@ class LabBeside:
         background_nice: int | None = None,
         browser_nice: int = 0,
         browser_plain_nice: bool = False,
+        view_paused: bool = False,
         background_session: bool | None = None,
     ) -> None:
         self.drive_seconds = drive_seconds
@@ -542,6 +543,8 @@ class LabBeside:
         its threads (`backend.background_session`), or its threads only (`nice -n N`) with
         `browser_plain_nice`."""
         self.browser_plain_nice = browser_plain_nice
+        self.view_paused = view_paused
+        """Whether the console's 3D view is paused (its Pause button) during the drive."""
         self.floor: subprocess.Popen | None = None
         self.folder = tempfile.TemporaryDirectory(prefix="bench_rig_lab_")
         self.port, self.viewer_port = free_port(), free_port()
@@ -677,8 +680,13 @@ class LabBeside:
         page.context.add_cookies(
             [{"name": c.name, "value": c.value, "url": self.url} for c in client.cookies.jar]
         )
+        if self.view_paused:  # as the Pause button leaves it for this browser's next pages
+            page.add_init_script("localStorage.setItem('steerlab.viewerPaused', 'true')")
         page.goto(f"{self.url}/console/sessions/{sid}")
-        page.frame_locator("#viewer-frame").locator("canvas").first.wait_for(timeout=60000)
+        if self.view_paused:
+            page.locator("#viewer-paused").wait_for(timeout=60000)
+        else:
+            page.frame_locator("#viewer-frame").locator("canvas").first.wait_for(timeout=60000)
 
     def report(self) -> dict:
         """The lab drive's figures, once it has ended (at most its length + 60 s from now)."""
@@ -1004,6 +1012,13 @@ def main() -> int:
         "autogroup on, no weight against other sessions; repeatable)",
     )
     parser.add_argument(
+        "--console-view",
+        action="append",
+        choices=["shown", "paused"],
+        help="the console's 3D view during the lab's drive: shown (the default) or paused "
+        "(its Pause button; repeatable, alternating)",
+    )
+    parser.add_argument(
         "--tls",
         action="store_true",
         help="also measure through a steerlab router over TCP and over mutual TLS (with login)",
@@ -1043,7 +1058,9 @@ def main() -> int:
                 "background_session": session,
                 "browser_nice": browser,
                 "browser_plain_nice": plain,
+                "view_paused": paused,
             }
+            for paused in [v == "paused" for v in args.console_view or ["shown"]]
             for nice in args.lab_nice or [None]
             for session in [None if s is None else s == "own" for s in args.lab_session or [None]]
             for browser, plain in [(n, False) for n in args.browser_nice or [0]]
@@ -1052,12 +1069,14 @@ def main() -> int:
         for rep in range(args.lab_reps):
             shift = rep % len(labs)  # every combination goes first in turn
             for lab in labs[shift:] + labs[:shift]:
-                nice, session, browser, plain = lab.values()
+                nice, session, browser, plain, paused = lab.values()
                 label = "default" if nice is None else str(nice)
                 if session is not None:
                     label += f", {'own sessions' if session else 'one session'}"
                 if args.browser_nice or args.browser_plain_nice:
                     label += f", browser {'nice -n' if plain else 'autogroup nice'} {browser}"
+                if args.console_view:
+                    label += f", 3D view {'paused' if paused else 'shown'}"
                 phases.append((f"beside the lab (background nice {label})", lab))
     results: list[dict] = []
     for phase, lab_options in phases:
