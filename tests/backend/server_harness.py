@@ -7,6 +7,7 @@ Not a conftest (so it cannot change other packages' tests); test modules import 
 from __future__ import annotations
 
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -54,8 +55,44 @@ def wait_for(predicate, timeout: float = 10.0, what: str = "the condition", peri
     raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
 
 
+PORTS_FROM = 20000
+"""The lowest port `free_port` hands out."""
+
+_handed_out: set[int] = set()
+_choose = random.SystemRandom()  # not `random`'s seeded generator: workers must differ
+
+
+def _ephemeral_low() -> int:
+    """The lowest port of the kernel's ephemeral range (outgoing connections' own ports)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_port() -> int:
-    with socket.socket() as sock:
+    """A loopback TCP port that is free now, below the kernel's ephemeral range.
+
+    A port from `bind(("127.0.0.1", 0))` comes from the ephemeral range, the range every
+    outgoing connection takes its own local port from: between this call and the server's
+    bind, any process's `connect` may take it (seen in the suite as zenoh's "Address
+    already in use"). A port below that range is only taken by an explicit bind, so only
+    another caller picking the same one at random can clash; this process never hands
+    one out twice.
+    """
+    low = _ephemeral_low()
+    for _ in range(500) if low - PORTS_FROM >= 1000 else ():
+        port = _choose.randrange(PORTS_FROM, low)
+        if port in _handed_out:
+            continue
+        with socket.socket() as sock:
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        _handed_out.add(port)
+        return port
+    with socket.socket() as sock:  # no room below the range: the kernel's choice
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
 

@@ -7,13 +7,13 @@ from __future__ import annotations
 import glob
 import os
 import shutil
-import socket
 import subprocess
 import tempfile
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from server_harness import free_port
 
 from backend.core.config import ServerSettings, Settings
 from backend.main import create_app
@@ -26,12 +26,6 @@ def _server_binaries() -> Path | None:
         iter(sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"), reverse=True)), None
     )
     return Path(initdb).resolve().parent if initdb else None
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @pytest.fixture
@@ -48,7 +42,7 @@ def postgres_url():
         shutil.chown(folder, "postgres")
         as_user = ["runuser", "-u", "postgres", "--"]
     data = folder / "data"
-    port = _free_port()
+    port = free_port()
     run = {"check": True, "capture_output": True, "text": True}
     subprocess.run([*as_user, str(binaries / "initdb"), "-D", str(data), "-A", "trust"], **run)
     options = f"-p {port} -k {folder} -c listen_addresses=127.0.0.1 -c fsync=off"

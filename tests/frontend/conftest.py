@@ -22,18 +22,13 @@ from pathlib import Path
 
 import httpx
 import pytest
+from server_harness import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOTS = ROOT / "artifacts" / "screenshots"
 ADMIN_PASSWORD = "browser-test-password"
 TRIAL_DURATION = 4.0
 """Simulated length of every drive in these tests [s]."""
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @dataclass

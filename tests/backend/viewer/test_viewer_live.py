@@ -8,7 +8,6 @@ in this process, must move its car to the published poses on the right road and 
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 import textwrap
@@ -16,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from server_harness import free_port
 
 from backend.core.config import ZenohSettings
 from backend.viewer import ViewerOptions, ViewerServer
@@ -77,12 +77,6 @@ PUBLISHER = textwrap.dedent(
             step += 1
     """
 )
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 FIRST_FRAME = 90.0
