@@ -26,27 +26,30 @@ ROUND_TRIP_P99_LIMIT_MS = 5.0
 """State → torque round-trip p99 [ms] above which the rig shows a tail."""
 
 
+def _sim_tail(sim: dict, steps: str, late: str, unanswered: str, span: str) -> list[str]:
+    """The sim's tail over one span of its health: its `unanswered` states and, above
+    `LATE_STEPS_LIMIT`, its `late` of `steps` steps (names of its health values)."""
+    tails = []
+    n_steps, n_late = sim.get(steps) or 0, sim.get(late) or 0
+    if sim.get(unanswered):
+        tails.append(f"{sim[unanswered]} states unanswered {span}")
+    if n_steps and n_late / n_steps > LATE_STEPS_LIMIT:
+        tails.append(f"{n_late} of {n_steps} sim steps late {span}")
+    return tails
+
+
 def timing_warnings(seen: dict[str, dict]) -> list[str]:
-    """Warnings for the rig nodes that run on the normal scheduler and show a tail."""
+    """Warnings for the rig nodes that run on the normal scheduler and show a tail: in the
+    sim's last health window, or since it started (a tail of a drive that has ended)."""
     tails = []
     sim = seen.get("sim")
     if sim is not None:
-        steps = sim.get("steps_window") or 0
-        late = sim.get("late_steps_window") or 0
-        if sim.get("unanswered_window"):
-            tails.append(f"{sim['unanswered_window']} states unanswered in the last second")
-        if steps and late / steps > LATE_STEPS_LIMIT:
-            tails.append(f"{late} of {steps} sim steps late")
+        window = ("steps_window", "late_steps_window", "unanswered_window")
+        tails += _sim_tail(sim, *window, "in the last second")
         p99 = sim.get("round_trip_p99_ms")
         if isinstance(p99, (int, float)) and p99 > ROUND_TRIP_P99_LIMIT_MS:
             tails.append(f"state -> torque p99 {p99:.1f} ms")
-        # the whole life of the node, so that a tail of a drive that has ended still shows
-        total_steps = sim.get("steps") or 0
-        total_late = sim.get("late_steps") or 0
-        if sim.get("unanswered_states"):
-            tails.append(f"{sim['unanswered_states']} states unanswered since the sim started")
-        if total_steps and total_late / total_steps > LATE_STEPS_LIMIT:
-            tails.append(f"{total_late} of {total_steps} sim steps late since it started")
+        tails += _sim_tail(sim, "steps", "late_steps", "unanswered_states", "since it started")
     normal = [
         node
         for node in ("sim", "controller")

@@ -117,6 +117,6 @@ def test_rig_health_warns_about_a_tail_on_the_normal_scheduler_only():
     # a tail of a drive that has ended: the last window is quiet, the totals are not
     ended = {**quiet, "steps": 300_000, "late_steps": 6000, "unanswered_states": 12}
     [warning] = timing_warnings({"sim": {**ended, "realtime_priority": 0}})
-    assert "12 states unanswered since the sim started" in warning
+    assert "12 states unanswered since it started" in warning
     assert "6000 of 300000 sim steps late since it started" in warning
     assert timing_warnings({"sim": {**quiet, "steps": 300_000, "late_steps": 100}}) == []
