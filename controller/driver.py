@@ -3,7 +3,7 @@ guidance motor.
 
 The driver outputs a torque, not an angle (haptic shared control, Abbink, Mulder & Boer
 2012). Every visual frame (``controller.simulation.VISUAL_PERIOD``) it forms an intended
-wheel angle (steps 1-4); its arms turn the delayed intent into torque (step 5). Each
+wheel angle (steps 1-5); its arms turn the delayed intent into torque (step 6). Each
 choice, its references and what is ours are in docs/science.md ("Simulated drivers").
 
 1. **Perception with remnant.** The driver sees the road from the front-axle centre along
@@ -46,7 +46,21 @@ choice, its references and what is ours are in docs/science.md ("Simulated drive
    turned into a wheel angle by the driver's internal model of the car's steady-state
    response (4) of ``controller.vehicle``, scaled by its accuracy g:
    θ_intent = g·i_s·(L + K_us·u²)·κ_cmd.
-5. **Arms** (neuromuscular admittance, Pick & Cole 2007; Abbink et al. 2011; Katzourakis
+5. **Intermittent corrections** (drivers-4; Gordon & Srinivasan 2014; Martínez-García,
+   Zhang & Gordon 2016; Markkula et al. 2018; Johns & Cole 2015): when the perceived TLC
+   falls below ``correction_tlc`` the driver starts an open-loop corrective pulse, a
+   raised-cosine path curvature of duration ``correction_time`` that turns its course by
+   −``correction_gain`` × the perceived course error χ_p at its start:
+
+       κ_p(t) = a·(1 − cos 2π·t/T_c),   a = −k_c·χ_p·(1 − c_g) / (u·T_c)
+
+   where c_g = T_a/(T_a + T_cue) is the cue of a guidance torque T_a that already turns
+   the car back (the driver corrects what the system leaves). During the pulse the
+   continuous loop hands the course over to it (it sees the course error scaled by
+   1 − (1 − cos 2π·t/T_c)/2); the next pulse may start two perception delays after it ended.
+   Stability rule (:func:`adapt_pulses`): a drawn driver's k_c is shrunk until its
+   linearised straight-road loop settles after a pulse with 1.25 × that gain.
+6. **Arms** (neuromuscular admittance, Pick & Cole 2007; Abbink et al. 2011; Katzourakis
    et al. 2012): the intent acts after the perception-action delay τ; the hands hold the
    wheel to it through a stiffness that rises with the driver's own effort (co-contraction:
    muscles that push harder are stiffer, Hunter & Kearney 1982), a damping, the torque
@@ -65,7 +79,8 @@ Individual differences: :func:`draw_cohort` draws N drivers reproducibly from th
 distributions (literature priors in :data:`COHORT_DISTRIBUTIONS`, fitted locations and
 scales from the calibration file ``data/calibration/drivers-v2.json``, see
 ``backend.analysis.calibration``) and lets each adapt its preview to its delay
-(:func:`adapt_to_delay`). :func:`driver_for_drive` makes the driver of one drive: its
+(:func:`adapt_to_delay`) and its pulses to their stability (:func:`adapt_pulses`).
+:func:`driver_for_drive` makes the driver of one drive: its
 drive-to-drive variation and its practice (a training effect) on top.
 """
 
@@ -88,8 +103,13 @@ from controller.vehicle import PAPER_SPEED, SteeringWheelParams, VehicleParams
 # The kernels below call compiled code of controller/road.py and controller/vehicle.py.
 drop_stale_numba_cache(__file__, (road_module.__file__, vehicle_module.__file__))
 
-MODEL_VERSION = "drivers-3"
+MODEL_VERSION = "drivers-4"
 """Version of the driver model (the calibration file names the version it was fitted to)."""
+PULSE_FREE_VERSION = "drivers-3"
+"""drivers-4 without corrective pulses (k_c = 0) is this version, number for number: its
+calibration files are read as drivers-4 cohorts whose drivers make no pulses."""
+PULSE_PARAMETERS = ("correction_tlc", "correction_gain", "correction_time")
+"""The driver parameters of the corrective pulses (step 5), drawn only in drivers-4 cohorts."""
 REFERENCE_RADIUS = 500.0
 """R_ref [m]: ``curve_cut`` is the inward offset on a curve of this radius (the paper's)."""
 
@@ -140,6 +160,12 @@ class DriverParams:
     """σ_r: standard deviation of the perceptual remnant on the direction of travel [rad]."""
     remnant_time: float = 0.5
     """τ_r: time constant of the remnant [s]."""
+    correction_tlc: float = 1.0
+    """TLC_c: perceived TLC below which the driver starts a corrective pulse [s]."""
+    correction_gain: float = 0.0
+    """k_c: course change of a corrective pulse per rad of perceived course error [-]."""
+    correction_time: float = 1.0
+    """T_c: duration of one corrective pulse [s]."""
     min_far_distance: float = 15.0
     """The far point is never nearer than this [m] (low speed at the start and the stop)."""
 
@@ -159,6 +185,8 @@ class DriverParams:
             "compliance_time",
             "remnant_time",
             "cue_torque",
+            "correction_tlc",
+            "correction_time",
         ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"DriverParams.{name} must be > 0, got {getattr(self, name)}")
@@ -172,6 +200,7 @@ class DriverParams:
             "integral_gain",
             "signal_noise",
             "remnant",
+            "correction_gain",
         ):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"DriverParams.{name} must be >= 0, got {getattr(self, name)}")
@@ -210,6 +239,9 @@ PARAM_NAMES = tuple(f.name for f in fields(DriverParams))
     _SIGNAL_NOISE,
     _REMNANT,
     _REMNANT_TIME,
+    _CORRECTION_TLC,
+    _CORRECTION_GAIN,
+    _CORRECTION_TIME,
     _MIN_FAR,
 ) = range(len(PARAM_NAMES))
 # After the parameters, a driver row carries what the driver sees of its drive.
@@ -218,11 +250,14 @@ _VEHICLE_WIDTH = _LANE_WIDTH + 1
 N_DRIVER_COLUMNS = _VEHICLE_WIDTH + 1
 
 # The driver's memory: per-trial states of its perception and its integrator.
-MEMORY_NAMES = ("integral", "aim_shift", "remnant")
-INTEGRAL, AIM_SHIFT, REMNANT = range(len(MEMORY_NAMES))
+MEMORY_NAMES = ("integral", "aim_shift", "remnant", "pulse_curvature", "pulse_left", "felt_torque")
+INTEGRAL, AIM_SHIFT, REMNANT, PULSE_CURVATURE, PULSE_LEFT, FELT_TORQUE = range(len(MEMORY_NAMES))
 N_MEMORY = len(MEMORY_NAMES)
 INTEGRAL_LIMIT = 0.5
 """|k_I·∫e dt| never shifts the far point by more than this [m] (anti-windup, ours)."""
+REFRACTORY_FACTOR = 2.0
+"""A new corrective pulse may start only this many perception delays after the last ended:
+the driver sees what its correction did before it decides again (ours)."""
 EFFORT_LIMIT = 3.0
 """Stiffening and signal-dependent noise saturate at this own torque [N·m] (ours: muscles
 cannot stiffen without bound; keeps the effort feedback stable)."""
@@ -298,6 +333,12 @@ _COHORT_TABLE = (
      "noise growing with the motor command (Harris & Wolpert 1998)"),
     ("remnant", "lognormal", 0.003, 0.3, 0.0005, 0.01,
      "perceptual remnant on the direction of travel, about 0.2 deg (McRuer & Jex 1967)"),
+    ("correction_tlc", "lognormal", 1.0, 0.25, 0.3, 3.0,
+     "perceived TLC at which a corrective pulse starts, about 1 s (Godthelp et al. 1984; ours)"),
+    ("correction_gain", "lognormal", 0.8, 0.4, 0.05, 1.1,
+     "size of a corrective pulse: course change per perceived course error (ours)"),
+    ("correction_time", "lognormal", 0.6, 0.2, 0.3, 1.5,
+     "duration of a corrective pulse, whatever its size (Benderius & Markkula 2014; ours)"),
 )
 # fmt: on
 COHORT_DISTRIBUTIONS: dict[str, Distribution] = {
@@ -337,6 +378,9 @@ class Cohort:
     """{"gain", "drives"}: the training effect."""
     source: str = "priors"
     """"priors" or the calibration file's path."""
+    model_version: str = MODEL_VERSION
+    """The driver-model version the cohort was fitted to (:data:`PULSE_FREE_VERSION`: its
+    drivers make no corrective pulses)."""
 
     def fit_value(self, key: str) -> float:
         """The value of one key of :meth:`with_fit` in this cohort (ValueError for a key
@@ -375,7 +419,8 @@ PRIOR_COHORT = Cohort(dict(COHORT_DISTRIBUTIONS), dict(DRIVE_VARIATION), dict(PR
 
 def load_cohort(path: Path | str | None = DEFAULT_CALIBRATION) -> Cohort:
     """The cohort of a calibration file (``None``: the priors). A file fitted to another
-    driver-model version is refused: its numbers mean something else."""
+    driver-model version is refused: its numbers mean something else; a file of
+    :data:`PULSE_FREE_VERSION` is that model, a cohort without the pulse parameters."""
     if path is None:
         return PRIOR_COHORT
     path = Path(path)
@@ -384,12 +429,17 @@ def load_cohort(path: Path | str | None = DEFAULT_CALIBRATION) -> Cohort:
             return PRIOR_COHORT
         raise FileNotFoundError(f"no calibration file {path}")
     data = json.loads(path.read_text())
-    if data.get("model_version") != MODEL_VERSION:
+    version = data.get("model_version")
+    if version not in (MODEL_VERSION, PULSE_FREE_VERSION):
         raise ValueError(
-            f"{path} was fitted to driver model {data.get('model_version')!r}, "
+            f"{path} was fitted to driver model {version!r}, "
             f"this is {MODEL_VERSION!r}: run `steerlab calibrate`"
         )
-    return replace(PRIOR_COHORT.with_fit(data["fit"]), source=str(path))
+    cohort = PRIOR_COHORT.with_fit(data["fit"])
+    if version == PULSE_FREE_VERSION:
+        kept = {n: d for n, d in cohort.distributions.items() if n not in PULSE_PARAMETERS}
+        cohort = replace(cohort, distributions=kept)
+    return replace(cohort, source=str(path), model_version=version)
 
 
 def draw_cohort(n: int, seed: int, cohort: Cohort | None = None) -> list[DriverParams]:
@@ -406,7 +456,7 @@ def draw_cohort(n: int, seed: int, cohort: Cohort | None = None) -> list[DriverP
         values = {
             name: dist.draw(rng.standard_normal()) for name, dist in cohort.distributions.items()
         }
-        drivers.append(adapt_to_delay(DriverParams(**values)))
+        drivers.append(adapt_pulses(adapt_to_delay(DriverParams(**values))))
     return drivers
 
 
@@ -478,6 +528,61 @@ def adapt_to_delay(driver: DriverParams, limit: float = CROSSOVER_LIMIT) -> Driv
     return replace(driver, far_time=far_time, near_weight=near_weight)
 
 
+PULSE_TEST_DRIVE = 30.0
+"""Length of the noise-free straight-road drive that tests a driver's pulses [s]."""
+PULSE_TEST_STEP = 0.002
+"""Step of that drive [s]."""
+VEHICLE_LAG = 0.087
+"""Lag of the front-axle course behind a steady turn of the car at 130 km/h [s]: measured
+from a step steer of ``controller.vehicle.single_track_rates`` (the course's delay behind
+the steady-state ramp), a first-order stand-in for the car in the test (ours)."""
+PULSE_TEST_COURSES = (0.01, 0.02, 0.04, 0.06)
+"""Course errors [rad] the test drive starts from, centred: from small errors on straights
+to those of a curve's entry, where weaving drivers start to weave (ours)."""
+PULSE_SHRINK = 0.9
+""":func:`adapt_pulses` shrinks an unstable pulse gain by this factor at a time [-]."""
+PULSE_GAIN_MARGIN = 1.25
+"""A driver's pulses must settle with this many times its pulse gain (a gain margin, ours:
+the noise-free straight-road test sees neither the remnant, the motor noise nor curves)."""
+
+
+def pulses_settle(driver: DriverParams, speed: float = PAPER_SPEED, lane_width: float = 3.0,
+                  vehicle_width: float = 1.62) -> bool:  # fmt: skip
+    """Whether this driver's lane keeping settles after a corrective pulse (ours).
+
+    The driver's linearised loop on a straight road (:func:`_straight_road_settles`), with
+    no noise, starts centred on its line (the lane centre) heading out at each course error
+    of :data:`PULSE_TEST_COURSES`, and must each time be back on a parallel course (course
+    error below a tenth of the start's) with no new pulse in the second half of
+    :data:`PULSE_TEST_DRIVE`. A driver whose pulses overturn the course so far that the
+    next pulse is larger never settles. The vehicle width defaults to the front track of
+    ``controller.vehicle.VehicleParams``.
+    """
+    row = driver_row(driver, lane_width, vehicle_width)
+    lag = effective_delay(driver) - driver.perception_delay
+    return all(
+        _straight_road_settles(
+            row, speed, lag, VEHICLE_LAG, course, PULSE_TEST_STEP, PULSE_TEST_DRIVE
+        )
+        for course in PULSE_TEST_COURSES
+    )
+
+
+def adapt_pulses(driver: DriverParams, speed: float = PAPER_SPEED) -> DriverParams:
+    """The driver with the largest pulse gain k_c ≤ its own whose lane keeping settles
+    with :data:`PULSE_GAIN_MARGIN` × that gain (:func:`pulses_settle`): k_c × 0.9 until it
+    does (ours; the stability rule of the corrective pulses, as :func:`adapt_to_delay` is
+    the continuous loop's). A driver who notices that its corrections overshoot makes
+    smaller ones."""
+    gain = driver.correction_gain
+    for _ in range(60):
+        margin = replace(driver, correction_gain=gain * PULSE_GAIN_MARGIN)
+        if gain == 0.0 or pulses_settle(margin, speed):
+            return replace(driver, correction_gain=gain)
+        gain *= PULSE_SHRINK
+    return replace(driver, correction_gain=0.0)
+
+
 def internal_model_gain(vehicle: VehicleParams, speed: float) -> float:
     """i_s·(L + K_us·u²): wheel angle per path curvature of the steady state [rad·m]."""
     return vehicle.steering_ratio * (vehicle.wheelbase + vehicle.understeer_gradient * speed**2)
@@ -547,15 +652,67 @@ def update_memory(memory, felt_torque, remnant_normal, driver, period):
     memory[REMNANT] = decay * memory[REMNANT] + (
         driver[_REMNANT] * math.sqrt(1.0 - decay * decay) * remnant_normal
     )
+    memory[FELT_TORQUE] = felt_torque
     follow = 1.0 - math.exp(-period / driver[_COMPLIANCE_TIME])
     cue = felt_torque / (abs(felt_torque) + driver[_CUE_TORQUE])
     memory[AIM_SHIFT] += (driver[_COMPLIANCE] * cue - memory[AIM_SHIFT]) * follow
 
 
 @njit(cache=True)
+def corrective_pulse(memory, tlc, seen_course, speed, felt_torque, driver, period):
+    """κ_p [1/m]: the path curvature the driver's corrective pulse commands now.
+
+    With ``period`` > 0 (a new visual frame, ``period`` s after the last) the running pulse
+    advances, and when none is running and the perceived TLC ``tlc`` [s] is below
+    ``correction_tlc`` a new one starts: an open-loop raised-cosine pulse of duration T_c
+    whose path curvature over the pulse turns the course by −k_c × the perceived course
+    error ``seen_course`` [rad] at its start, κ_p = a·(1 − cos 2π·t/T_c),
+    a = −k_c·χ_seen / (u·T_c). ``memory`` holds its a and the time it has left.
+    """
+    duration = driver[_CORRECTION_TIME]
+    if period > 0.0:
+        left = max(memory[PULSE_LEFT] - period, 0.0)
+        if left <= 0.0 and tlc < driver[_CORRECTION_TLC] and driver[_CORRECTION_GAIN] > 0.0:
+            # a felt torque that already turns the car back tells the driver the system
+            # is correcting: it corrects only what that cue leaves (the cue of update_memory)
+            agreeing = max(-math.copysign(1.0, seen_course) * felt_torque, 0.0)
+            left_to_do = 1.0 - agreeing / (agreeing + driver[_CUE_TORQUE])
+            memory[PULSE_CURVATURE] = (
+                -driver[_CORRECTION_GAIN] * left_to_do * seen_course
+                / (max(speed, 1.0) * duration)
+            )  # fmt: skip
+            left = duration + REFRACTORY_FACTOR * driver[_DELAY]
+        memory[PULSE_LEFT] = left
+    phase = _pulse_phase(memory, driver)
+    if phase < 0.0:
+        return 0.0
+    return memory[PULSE_CURVATURE] * (1.0 - math.cos(2.0 * math.pi * phase))
+
+
+@njit(cache=True)
+def _pulse_phase(memory, driver):
+    """t/T_c of the running pulse; −1 when none runs (also in the pause after one)."""
+    duration = driver[_CORRECTION_TIME]
+    elapsed = duration + REFRACTORY_FACTOR * driver[_DELAY] - memory[PULSE_LEFT]
+    if memory[PULSE_LEFT] <= 0.0 or elapsed >= duration:
+        return -1.0
+    return elapsed / duration
+
+
+@njit(cache=True)
+def pulse_share(memory, driver):
+    """(1 − cos 2π·t/T_c)/2 of the running pulse (0 when none runs): how much of the
+    correction of the course the pulse has taken over from the continuous loop."""
+    phase = _pulse_phase(memory, driver)
+    if phase < 0.0:
+        return 0.0
+    return 0.5 * (1.0 - math.cos(2.0 * math.pi * phase))
+
+
+@njit(cache=True)
 def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, vehicle, memory,
                          period):  # fmt: skip
-    """θ_intent [rad]: the wheel angle the driver aims for now (steps 1-4 of the module).
+    """θ_intent [rad]: the wheel angle the driver aims for now (steps 1-5 of the module).
 
     ``course_error`` [rad] is the front-axle centre's direction of travel − the road
     tangent (``controller.vehicle.front_axle_velocity``). ``driver`` is a :func:`driver_row`,
@@ -567,7 +724,6 @@ def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, v
     starts, curvatures, x0, y0, h0 = road
     vx, vy, road_heading = centre_pose(s, lateral_offset, starts, curvatures, x0, y0, h0)
     seen_course = course_error + memory[REMNANT]
-    course = road_heading + seen_course
     far = max(speed * driver[_FAR_TIME], driver[_MIN_FAR])
     near = driver[_NEAR_DISTANCE]
     line = (
@@ -577,6 +733,11 @@ def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, v
     )
     tlc = perceived_tlc(lateral_offset, seen_course, speed, driver[_LANE_WIDTH],
                         driver[_VEHICLE_WIDTH])  # fmt: skip
+    pulse = corrective_pulse(memory, tlc, seen_course, speed, memory[FELT_TORQUE], driver,
+                             period)  # fmt: skip
+    # while a pulse corrects the course (open loop), the continuous loop hands it over: it
+    # sees the course error by 1 − the pulse's own shape (0 at its middle)
+    course = road_heading + seen_course * (1.0 - pulse_share(memory, driver))
     band = satisficing_band(tlc, driver)
     target = aimed_lateral_offset(lateral_offset, line, band)
     w = driver[_NEAR_WEIGHT]
@@ -591,17 +752,78 @@ def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, v
         error = target - lateral_offset
         memory[INTEGRAL] = min(max(memory[INTEGRAL] + error * period, -limit), limit)
     trim = driver[_INTEGRAL_GAIN] * memory[INTEGRAL]
-    curvature += 2.0 * math.sin(trim / far) / far
+    curvature += 2.0 * math.sin(trim / far) / far + pulse
     mass, _inertia, a, b, cf, cr, ratio, _v_kin, _v_dyn, _tau_kin = vehicle
     wheelbase = a + b
     understeer = (mass / wheelbase) * (b / cf - a / cr)
     return driver[_MODEL_GAIN] * ratio * (wheelbase + understeer * speed * speed) * curvature
 
 
+@njit(cache=True)
+def _straight_road_settles(driver, speed, lag, vehicle_lag, course0, dt, duration):
+    """The noise-free linearised lane-keeping loop of :func:`pulses_settle`.
+
+    Small angles on a straight road: lateral position y and course error χ with
+    ẏ = u·χ, χ̇ = u·κ; the path curvature κ follows the delayed commanded curvature
+    through the first-order lag of the arms and wheel ``lag`` [s] (that of
+    :func:`effective_delay`) and the car's ``vehicle_lag`` [s], scaled by the internal
+    model's accuracy g; it starts centred with course error ``course0``. The command is
+    step 4 linearised: far-point pursuit 2·((y_target − y)/ℓ_far − χ_c)/ℓ_far, near-point
+    pursuit −2·χ_c/D_near, the integral trim, and the pulse of :func:`corrective_pulse`
+    with its hand-over χ_c = χ·(1 − share), at the visual frames of 10 ms.
+    """
+    u = speed
+    y = 0.0
+    course = course0
+    curvature = 0.0
+    path = 0.0
+    memory = np.zeros(N_MEMORY)
+    steps = int(duration / dt + 0.5)
+    delay = max(int(driver[_DELAY] / dt + 0.5), 1)
+    buffer = np.zeros(delay)
+    frame = max(int(0.01 / dt + 0.5), 1)  # controller.simulation.VISUAL_PERIOD
+    far = max(u * driver[_FAR_TIME], driver[_MIN_FAR])
+    w = driver[_NEAR_WEIGHT]
+    command = 0.0
+    for k in range(steps):
+        if k % frame == 0:
+            period = frame * dt if k > 0 else 0.0
+            tlc = perceived_tlc(y, course, u, driver[_LANE_WIDTH], driver[_VEHICLE_WIDTH])
+            before = memory[PULSE_LEFT]
+            pulse = corrective_pulse(memory, tlc, course, u, 0.0, driver, period)
+            if k >= steps // 2 and memory[PULSE_LEFT] > before:
+                return False  # a new pulse in the second half: it does not settle
+            seen = course * (1.0 - pulse_share(memory, driver))
+            target = aimed_lateral_offset(y, 0.0, satisficing_band(tlc, driver))
+            if period > 0.0:
+                limit = INTEGRAL_LIMIT / max(driver[_INTEGRAL_GAIN], 1e-9)
+                memory[INTEGRAL] = min(max(memory[INTEGRAL] + (target - y) * period, -limit),
+                                       limit)  # fmt: skip
+            trim = driver[_INTEGRAL_GAIN] * memory[INTEGRAL]
+            command = (
+                (1.0 - w) * 2.0 * ((target - y) / far - seen) / far
+                - w * 2.0 * seen / driver[_NEAR_DISTANCE]
+                + 2.0 * trim / (far * far)
+                + pulse
+            )  # fmt: skip
+        delayed = buffer[k % delay]
+        buffer[k % delay] = driver[_MODEL_GAIN] * command
+        if lag > 0.0:
+            curvature += (delayed - curvature) * min(dt / lag, 1.0)
+        else:
+            curvature = delayed
+        path += (curvature - path) * min(dt / vehicle_lag, 1.0)
+        y += u * math.sin(course) * dt
+        course += u * path * dt
+        if abs(y) > 10.0 or abs(course) > 0.5:
+            return False
+    return abs(course) < 0.1 * course0
+
+
 @njit(cache=True, inline="always")
 def limb_torque(intent, angle, angular_rate, hold_torque, noise, effort, driver):
     """T_driver [N·m] = K·(θ_intent − θ) − B_limb·θ̇ + T_hold + n·(1 + k_sdn·|T_effort|)
-    (step 5), K = K_limb·(1 + c_cc·|T_effort|): arms stiffen, and their noise grows, with
+    (step 6), K = K_limb·(1 + c_cc·|T_effort|): arms stiffen, and their noise grows, with
     the driver's own torque ``effort`` [N·m] (its torque of the previous step)."""
     load = min(abs(effort), EFFORT_LIMIT)
     stiffness = driver[_LIMB_K] * (1.0 + driver[_CO_CONTRACTION] * load)

@@ -214,6 +214,7 @@ FIT_PARAMETERS = (
     ("curve_cut.location", 0.05, 0.5),
     ("compliance.location", 0.05, 0.6),
     ("cue_torque.location", 0.02, 0.3),
+    ("cue_torque.scale", 0.05, 1.0),
     ("limb_stiffness.location", 10.0, 50.0),
     ("motor_noise.location", 0.08, 0.6),
     ("remnant.location", 0.001, 0.008),
@@ -226,6 +227,12 @@ FIT_PARAMETERS = (
     # cell's between-participant SD (docs/science.md, "How people differ").
     ("drive.remnant", 0.02, 0.3),
     ("drive.motor_noise", 0.02, 0.3),
+    # drivers-4: the corrective pulses (size, its spread, trigger TLC, its spread, duration)
+    ("correction_gain.location", 0.1, 1.1),
+    ("correction_gain.scale", 0.05, 0.8),
+    ("correction_tlc.location", 0.4, 2.5),
+    ("correction_tlc.scale", 0.03, 0.5),
+    ("correction_time.location", 0.3, 1.2),
 )
 """The cohort parameters `steerlab calibrate` fits (key of ``Cohort.with_fit``, bounds)."""
 UNFITTED_MEANS = {("mean_abs_guidance_torque", "REF"), ("mean_abs_guidance_torque", "TLC")}

@@ -33,18 +33,18 @@ def driver_model() -> str:
     import hashlib
     from pathlib import Path
 
-    from controller.driver import MODEL_VERSION, load_cohort
+    from controller.driver import load_cohort
 
     cohort = load_cohort()
     if cohort.source == "priors":
-        return f"model `{MODEL_VERSION}`, literature priors: no calibration file"
+        return f"model `{cohort.model_version}`, literature priors: no calibration file"
     path = Path(cohort.source)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
     try:
         shown = path.resolve().relative_to(Path(__file__).resolve().parents[2]).as_posix()
     except ValueError:
         shown = str(path)
-    return f"model `{MODEL_VERSION}`, calibration file `{shown}` (sha256 {digest}…)"
+    return f"model `{cohort.model_version}`, calibration file `{shown}` (sha256 {digest}…)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

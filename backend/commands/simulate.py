@@ -310,7 +310,7 @@ def main(
     from backend.analysis.measures import measure_settings, measures_table
     from backend.core.environment import environment, study_digest, write_environment
     from backend.core.version import software_version
-    from controller.driver import MODEL_VERSION, load_cohort
+    from controller.driver import load_cohort
     from protocols import load_protocol
 
     if not (math.isfinite(dt) and 0.0 < dt <= 0.01):
@@ -373,7 +373,7 @@ def main(
         "software_version": version,
         "environment": environment(),
         "trials": len(plan),
-        "driver_model": MODEL_VERSION,
+        "driver_model": load_cohort().model_version,
         "cohort": Path(load_cohort().source).name,
     }
     (out_dir / "simulation.json").write_text(json.dumps(settings, indent=2, sort_keys=True) + "\n")

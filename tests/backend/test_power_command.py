@@ -9,7 +9,7 @@ import pytest
 
 from backend.analysis.power import PowerSettings
 from backend.commands.power import main as power
-from controller.driver import MODEL_VERSION
+from controller.driver import load_cohort
 
 pytestmark = pytest.mark.slow
 TINY = {"participants": (6, 12), "cohorts": 30, "per_sequence": 1, "window": (10.0, 20.0),
@@ -27,7 +27,8 @@ def test_same_seed_same_numbers_for_any_number_of_processes(tmp_path) -> None:
     report = (tmp_path / "one" / "power_report.md").read_text()
     assert "only as good as the simulated cohort" in report
     assert "Seed 2018" in report and "cell means within 10 %" in report
-    assert f"model `{MODEL_VERSION}`" in report  # and its calibration file, or that there is none
+    # the cohort's model version and its calibration file, or that there is none
+    assert f"model `{load_cohort().model_version}`" in report
     for ext in ("svg", "pdf", "png"):
         assert (tmp_path / "one" / "figures" / f"power_curves.{ext}").stat().st_size > 1000
     torque = one.pool.groupby("condition")["mean_abs_guidance_torque"].mean()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -252,17 +253,19 @@ def test_cohort_is_reproducible_and_nested():
 
 @pytest.mark.parametrize("source", ["priors", "calibration file"])
 def test_cohort_follows_its_distributions(source):
-    from controller.driver import PRIOR_COHORT, load_cohort
+    from controller.driver import PRIOR_COHORT, PULSE_FREE_VERSION, PULSE_PARAMETERS, load_cohort
 
     distributions = load_cohort() if source == "calibration file" else PRIOR_COHORT
-    assert set(distributions.distributions) == set(COHORT_DISTRIBUTIONS)
+    pulse_free = distributions.model_version == PULSE_FREE_VERSION
+    expected = set(COHORT_DISTRIBUTIONS) - (set(PULSE_PARAMETERS) if pulse_free else set())
+    assert set(distributions.distributions) == expected
     cohort = draw_cohort(1000, seed=1, cohort=distributions)
-    adapted = {"far_time", "near_weight"}  # changed by adapt_to_delay
+    adapted = {"far_time", "near_weight", "correction_gain"}  # adapt_to_delay, adapt_pulses
     for name, dist in distributions.distributions.items():
         values = np.array([getattr(p, name) for p in cohort])
         if name == "far_time":
             assert values.min() >= dist.low  # only ever lengthened
-        elif name == "near_weight":
+        elif name in ("near_weight", "correction_gain"):
             assert values.max() <= dist.high  # only ever lowered
         else:
             assert values.min() >= dist.low and values.max() <= dist.high
@@ -323,3 +326,171 @@ def test_bad_driver_params_rejected(kwargs):
 def test_bad_cohort_size_rejected():
     with pytest.raises(ValueError, match="positive"):
         draw_cohort(0, seed=1)
+
+
+def _pulse_row(**kwargs):
+    base = dict(correction_gain=0.8, correction_tlc=1.0, correction_time=0.6,
+                perception_delay=0.2, cue_torque=0.1)  # fmt: skip
+    return _row(DriverParams(**(base | kwargs)))
+
+
+def test_corrective_pulse_turns_the_course_by_its_gain():
+    """A pulse triggered at TLC_p < TLC_c commands a raised-cosine path curvature whose
+    integral over the pulse, ∫κ·u dt summed frame by frame, is −k_c × the perceived course
+    error at its start (closed form ∫(1 − cos 2πt/T)dt = T); its peak, at the middle, is
+    2·k_c·χ/(u·T_c); no new pulse starts until two delays after it ended."""
+    from controller.driver import corrective_pulse
+
+    row = _pulse_row()
+    memory = np.zeros(N_MEMORY)
+    course, speed, period = 0.01, PAPER_SPEED, 0.01
+    samples = [corrective_pulse(memory, 0.5, course, speed, 0.0, row, period)]
+    for _ in range(200):  # 2 s of frames, still heading out at TLC 0.5 s
+        samples.append(corrective_pulse(memory, 0.5, course, speed, 0.0, row, period))
+    samples = np.array(samples)
+    active = np.flatnonzero(samples[:100])
+    # the pulse covers 0.6 s of frames (its first sample is 0: the raised cosine's start)
+    assert active[0] == 1 and active[-1] == 59
+    assert samples[:60].sum() * speed * period == pytest.approx(-0.8 * course, rel=1e-9)
+    assert samples[30] == pytest.approx(-2 * 0.8 * course / (speed * 0.6), rel=1e-9)
+    # the next starts 0.6 s + 2 × 0.2 s after the first: frame 100
+    assert np.all(samples[60:100] == 0.0) and samples[101] != 0.0
+
+
+def test_no_pulse_above_the_trigger_tlc_and_a_felt_correcting_torque_shrinks_it():
+    """Above TLC_c nothing starts; a guidance torque that already turns the car back
+    (here to the right, T < 0, for a car heading left) leaves T_cue/(|T| + T_cue) of the
+    pulse; a torque pushing the other way does not shrink it."""
+    from controller.driver import corrective_pulse
+
+    row = _pulse_row(cue_torque=0.1)
+
+    def peak(tlc, torque):
+        memory = np.zeros(N_MEMORY)
+        values = [corrective_pulse(memory, tlc, 0.01, PAPER_SPEED, torque, row, 0.01)
+                  for _ in range(40)]  # fmt: skip
+        return min(values)
+
+    assert peak(1.2, 0.0) == 0.0
+    full = peak(0.8, 0.0)
+    assert full < 0.0
+    assert peak(0.8, -0.3) == pytest.approx(full * 0.1 / 0.4, rel=1e-9)
+    assert peak(0.8, 0.3) == pytest.approx(full, rel=1e-12)
+    assert peak(0.8, 0.0) == peak(0.8, 0.0)  # no hidden state between calls
+
+
+def test_the_pulse_takes_over_the_course_correction():
+    """pulse_share follows the pulse's own shape, (1 − cos 2πt/T_c)/2: 1 at its middle,
+    0 before it, after it and in the pause that follows."""
+    from controller.driver import corrective_pulse, pulse_share
+
+    row = _pulse_row()
+    memory = np.zeros(N_MEMORY)
+    assert pulse_share(memory, row) == 0.0
+    shares = []
+    for _ in range(100):
+        corrective_pulse(memory, 0.5, 0.01, PAPER_SPEED, 0.0, row, 0.01)
+        shares.append(pulse_share(memory, row))
+    t = np.arange(100) * 0.01
+    expected = np.where(t < 0.6, 0.5 * (1 - np.cos(2 * np.pi * t / 0.6)), 0.0)
+    np.testing.assert_allclose(shares, expected, atol=1e-9)
+
+
+# Drivers at the cohort's limits whose hard pulses (k_c at its cap) with a long delay and a
+# short preview weave without the stability rule; the arms, noise and yielding of a fitted
+# cohort's median driver.
+_HARD_PULSES = dict(
+    perception_delay=0.3, far_time=1.0, correction_gain=1.1, correction_time=0.6,
+    limb_stiffness=32.0, limb_damping=0.7, co_contraction=1.0, motor_noise=0.6,
+    signal_noise=0.3, remnant=0.0035, compliance=0.6, cue_torque=0.12, curve_cut=0.09,
+    integral_gain=0.1, tolerance=0.2,
+)  # fmt: skip
+
+
+def _paper_road_drives(drivers, law="man", seed=1):
+    """Steering-wheel-angle SD [deg] and max |lateral offset| [m] of 10-150 s of drives
+    on the paper's road in the full simulation kernel (vehicle, wheel, arms, noise)."""
+    from controller.drive import DriveSpec
+    from controller.simulation import TrialSpec, simulate_batch
+
+    road = load_road("oudshoorn2018")
+    drive = DriveSpec(law=law, lane_width=3.0, kind="test", seed=seed, road="oudshoorn2018")
+    specs = [TrialSpec("P01", drive, driver=d) for d in drivers]
+    frames = simulate_batch(specs, road, dt=0.002, duration=150.0, telemetry=False)
+    out = []
+    for frame in frames:
+        window = frame[frame["t"] >= 10.0]
+        out.append((math.degrees(window["steering_wheel_angle"].std()),
+                    window["lateral_offset"].abs().max()))  # fmt: skip
+    return out
+
+
+def test_the_pulse_rule_keeps_extreme_drivers_in_their_lane():
+    """The stability rule checked against an independent brute force: drivers at the
+    limits (hard pulses, long delay, short preview, an early or a very early trigger) weave
+    without bound in the full simulation kernel as drawn (wheel-angle SD of hundreds of
+    degrees, off the road) and keep their lane once adapt_pulses has bounded k_c, in
+    manual and in guided drives; noise, curves, vehicle and arms are all in the kernel
+    and none in the rule's linearised straight-road loop."""
+    from controller.driver import adapt_pulses
+
+    drawn = [adapt_to_delay(DriverParams(**_HARD_PULSES, correction_tlc=tlc))
+             for tlc in (1.0, 3.0)]  # fmt: skip
+    ruled = [adapt_pulses(d) for d in drawn]
+    assert all(r.correction_gain < d.correction_gain for r, d in zip(ruled, drawn, strict=True))
+    for wheel_sd, worst in _paper_road_drives(drawn):
+        assert wheel_sd > 100.0 and worst > 3.0  # the rule has something to prevent
+    for law in ("man", "ref"):
+        for wheel_sd, worst in _paper_road_drives(ruled, law=law, seed=2):
+            assert wheel_sd < 20.0 and worst < 1.0
+
+
+def test_adapt_pulses_takes_the_largest_gain_that_settles_with_margin():
+    """adapt_pulses leaves a driver whose pulses settle as drawn and shrinks the others by
+    steps of PULSE_SHRINK to the first gain that settles with PULSE_GAIN_MARGIN × it."""
+    from controller.driver import (
+        PULSE_GAIN_MARGIN,
+        PULSE_SHRINK,
+        adapt_pulses,
+        pulses_settle,
+    )
+
+    gentle = DriverParams(**(_HARD_PULSES | {"correction_gain": 0.3}))
+    assert adapt_pulses(gentle) == gentle
+    hard = adapt_to_delay(DriverParams(**_HARD_PULSES))
+    ruled = adapt_pulses(hard)
+    gain = ruled.correction_gain
+    assert ruled == replace(hard, correction_gain=gain)
+    assert pulses_settle(replace(hard, correction_gain=gain * PULSE_GAIN_MARGIN))
+    assert not pulses_settle(replace(hard, correction_gain=gain / PULSE_SHRINK * PULSE_GAIN_MARGIN))
+    assert not pulses_settle(hard)
+
+
+def test_drawn_cohort_pulses_settle():
+    """Every drawn driver's pulses settle with the margin (the rule runs in draw_cohort)."""
+    from controller.driver import PULSE_GAIN_MARGIN, pulses_settle
+
+    for driver in draw_cohort(100, seed=3):
+        margin = replace(driver, correction_gain=driver.correction_gain * PULSE_GAIN_MARGIN)
+        assert driver.correction_gain == 0.0 or pulses_settle(margin)
+
+
+def test_a_drivers_3_file_is_drivers_4_without_pulses(tmp_path):
+    """A calibration file of the pulse-free version draws the same drivers as the same
+    fit read as drivers-4, except that none makes pulses (k_c = 0); a drivers-4 file draws
+    pulses (the simulate and power commands name the cohort's version)."""
+    import json
+
+    from controller.driver import MODEL_VERSION, PULSE_FREE_VERSION, load_cohort
+
+    fit = {"curve_cut.location": 0.2, "far_time.scale": 0.2}
+    old, new = tmp_path / "old.json", tmp_path / "new.json"
+    old.write_text(json.dumps({"model_version": PULSE_FREE_VERSION, "fit": fit}))
+    new.write_text(json.dumps({"model_version": MODEL_VERSION, "fit": fit}))
+    without, with_pulses = load_cohort(old), load_cohort(new)
+    assert (without.model_version, with_pulses.model_version) == (PULSE_FREE_VERSION,
+                                                                   MODEL_VERSION)  # fmt: skip
+    for a, b in zip(draw_cohort(20, 7, without), draw_cohort(20, 7, with_pulses), strict=True):
+        assert a.correction_gain == 0.0 and b.correction_gain > 0.0
+        pulse_free = replace(b, correction_gain=0.0, correction_tlc=1.0, correction_time=1.0)
+        assert a == pulse_free
