@@ -343,6 +343,8 @@ class DisplayServer:
         self._pose: DisplayPose | None = None
         self._last_pose: str | None = None
         self._clients: set[_Client] = set()
+        self._watched: asyncio.Event | None = None
+        """Set while a page is connected; the pump waits on it (nobody watches: no work)."""
         self.stats = DisplayStats()
         self._loop: asyncio.AbstractEventLoop | None = None
 
@@ -482,6 +484,11 @@ class DisplayServer:
         period = 1.0 / (self.rate_hz * SENDS_PER_FRAME)
         next_tick = loop.time()
         while True:
+            if not self._clients:
+                # Nobody watches: take no states (the ring keeps the newest, which a page
+                # that connects gets at once) and do not wake up at the tick rate.
+                await self._watched.wait()
+                next_tick = loop.time()
             next_tick += period
             delay = next_tick - loop.time()
             if delay > 0.0:
@@ -598,10 +605,13 @@ class DisplayServer:
                 **self._client_settings(),
             }
             await websocket.send_text(json.dumps(hello))
+            if not self._clients:
+                self._tick()  # the pump was idle: the newest state, now
             client.pose = self._last_pose  # a screen that joins shows the car at once
             client.wake.set()
             self._clients.add(client)
             self.stats.clients = len(self._clients)
+            self._watched.set()
 
             async def drain() -> None:
                 # The page sends only "ack" for each pose it got (flow control) and
@@ -644,10 +654,13 @@ class DisplayServer:
                 reader.cancel()
                 self._clients.discard(client)
                 self.stats.clients = len(self._clients)
+                if not self._clients:
+                    self._watched.clear()
 
         @contextlib.asynccontextmanager
         async def lifespan(app):
             self._loop = asyncio.get_running_loop()
+            self._watched = asyncio.Event()
             pump = asyncio.create_task(self._pump())
             try:
                 yield
