@@ -89,7 +89,7 @@ VIEW = textwrap.dedent(
         return out
 
     deadline = time.monotonic() + 60
-    while viewer.frame is None and time.monotonic() < deadline:
+    while not viewer.stats["samples_received"] and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(2.0)  # settle
     names = {t.native_id: t.name for t in threading.enumerate()}

@@ -5,7 +5,7 @@ Two sources, one scene. The view's own timer thread asks its source for the newe
 
 - **live** (:mod:`backend.viewer.live`): the rig's ``vehicle/state``, ``telemetry`` and
   ``trial/command`` over zenoh, newest only, so a slow browser or a busy view never slows
-  the rig;
+  the rig; while no browser is connected it follows the rig's road but draws nothing;
 - **replay** (:mod:`backend.viewer.replay`): one recorded trial from its telemetry file,
   with a time slider, play/pause and a speed of 0.25×–8×.
 
@@ -141,6 +141,8 @@ class ViewerServer:
         self._sent: dict[str, tuple[np.ndarray, str, float]] = {}
         self._replay: Replay | None = None
         self._live: LiveFeed | None = None
+        self._unwatched_row: dict[str, Any] | None = None
+        """Live: the newest row taken while no client was connected (drawn when one is)."""
 
         if options.replay is not None:
             self._replay = load_replay(Path(options.replay))
@@ -520,6 +522,15 @@ class ViewerServer:
             if live.road is not self.road or abs(live.lane_width - self.lane_width) > 1e-9:
                 self.road, self.lane_width = live.road, live.lane_width  # a trial started
                 self._build_road()
+            if not self.viser.get_clients():
+                # Nobody watches: follow the rig (road, lane width, trail; the participant
+                # screens get the road from here) but build and send no frame. A client that
+                # connects gets the newest row drawn at its first tick.
+                self._unwatched_row = row or self._unwatched_row
+                return
+            if row is None:
+                row = self._unwatched_row
+            self._unwatched_row = None
         frame = None
         if row is not None:
             try:

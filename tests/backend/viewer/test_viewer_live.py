@@ -8,9 +8,11 @@ in this process, must move its car to the published poses on the right road and 
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import numpy as np
@@ -92,10 +94,46 @@ def wait_for(predicate, timeout=15.0):
     return predicate()
 
 
-class _Publisher:
-    """The publisher process and a view connected to it over two fixed loopback ports."""
+class Watcher:
+    """A client of the view's viser websocket (what a browser tab is to it: viser counts
+    a client from its first camera report), its messages drained on a thread: the live view
+    draws only while a client is connected."""
 
-    def __init__(self, folder, mode: str) -> None:
+    def __init__(self, viewer: ViewerServer) -> None:
+        import msgspec
+        import viser
+        from viser._messages import ViewerCameraMessage
+        from websockets.sync.client import connect
+
+        self.socket = connect(
+            f"ws://127.0.0.1:{viewer.viser.get_port()}",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            max_size=None,
+        )
+        camera = ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, 0.0, 10.0), fov=1.0, near=0.1,
+            far=1000.0, image_height=480, image_width=640, look_at=(0.0, 0.0, 0.0),
+            up_direction=(0.0, 0.0, 1.0),
+        )  # fmt: skip
+        self.socket.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+        self._thread = threading.Thread(target=self._drain, daemon=True)
+        self._thread.start()
+
+    def _drain(self) -> None:
+        with contextlib.suppress(Exception):
+            for _ in self.socket:
+                pass
+
+    def close(self) -> None:
+        self.socket.close()
+        self._thread.join(timeout=10)
+
+
+class _Publisher:
+    """The publisher process and a view connected to it over two fixed loopback ports
+    (watched by a :class:`Watcher` unless ``watched`` is False)."""
+
+    def __init__(self, folder, mode: str, watched: bool = True) -> None:
         viewer_endpoint = f"tcp/127.0.0.1:{free_port()}"
         publisher_endpoint = f"tcp/127.0.0.1:{free_port()}"
         script = folder / "publisher.py"
@@ -117,6 +155,7 @@ class _Publisher:
         self.process = subprocess.Popen(
             command, cwd=str(_repo_root()), stdout=self.log, stderr=subprocess.STDOUT
         )
+        self.watcher = Watcher(self.viewer) if watched else None
 
     def failure(self) -> str:
         output = (self.folder / "publisher.log").read_text(errors="replace")[-2000:]
@@ -124,6 +163,8 @@ class _Publisher:
         return f"no telemetry reached the view; publisher {state}: {output}"
 
     def close(self) -> None:
+        if self.watcher is not None:
+            self.watcher.close()
         self.process.kill()
         self.process.wait(timeout=10)
         self.log.close()
@@ -189,6 +230,41 @@ def test_live_view_draws_every_tick_from_the_vehicle_state(tmp_path, short_road)
         assert s == pytest.approx(420.0 + 30.0 * frame.t, abs=1e-6)
         assert lateral == pytest.approx(_lateral_at(frame.t), abs=1e-6)
         assert frame.readout["tlc"] == 3.0  # merged in from the latest telemetry row
+    finally:
+        publisher.close()
+
+
+def test_unwatched_live_view_follows_the_rig_but_draws_nothing(tmp_path, short_road):
+    publisher = _Publisher(tmp_path, "state", watched=False)
+    viewer = publisher.viewer
+    try:
+        # It follows the rig: telemetry arrives, the road it is driven on is found...
+        assert wait_for(lambda: viewer.stats["samples_received"] >= 5, FIRST_FRAME), (
+            publisher.failure()
+        )
+        assert wait_for(lambda: viewer.road.name == "test_short" and viewer.lane_width == 5.0)
+        # ...but with no client connected no frame is built or sent.
+        assert viewer.frame is None and viewer.stats["frames_drawn"] == 0
+        assert wait_for(lambda: viewer._unwatched_row is not None)
+        newest = viewer._unwatched_row["t"]  # the newest state taken so far
+        watcher = Watcher(viewer)
+        try:
+            # A client that connects gets the current pose at once (the first tick after).
+            assert wait_for(lambda: viewer.frame is not None)
+            frame = viewer.frame
+            assert frame.t >= newest
+            _, lateral = short_road.local_coordinates(frame.x, frame.y)
+            assert lateral == pytest.approx(_lateral_at(frame.t), abs=1e-6)
+            body = np.asarray(viewer.handle("/vehicle/body").position, dtype=float)
+            assert wait_for(lambda: viewer.stats["frames_drawn"] > 10)
+        finally:
+            watcher.close()
+        assert np.isfinite(body).all()
+        # The client left: drawing stops again.
+        assert wait_for(lambda: not viewer.viser.get_clients())
+        drawn = viewer.stats["frames_drawn"]
+        time.sleep(0.2)
+        assert viewer.stats["frames_drawn"] <= drawn + 1  # at most the tick under way
     finally:
         publisher.close()
 
