@@ -2,7 +2,7 @@
 guidance motor.
 
 The driver outputs a torque, not an angle (haptic shared control, Abbink, Mulder & Boer
-2012). Every visual frame (``controller.simulation.VISUAL_PERIOD``) it forms an intended
+2012). Every visual frame (:data:`VISUAL_PERIOD`) it forms an intended
 wheel angle (steps 1-5); its arms turn the delayed intent into torque (step 6). Each
 choice, its references and what is ours are in docs/science.md ("Simulated drivers").
 
@@ -255,6 +255,9 @@ INTEGRAL, AIM_SHIFT, REMNANT, PULSE_CURVATURE, PULSE_LEFT, FELT_TORQUE = range(l
 N_MEMORY = len(MEMORY_NAMES)
 INTEGRAL_LIMIT = 0.5
 """|k_I·∫e dt| never shifts the far point by more than this [m] (anti-windup, ours)."""
+VISUAL_PERIOD = 0.01
+"""The simulated driver renews its visual estimate (its intent) every this many s (ours:
+100 Hz, far below its perception-action delay, and a tenth of the kernel's cost)."""
 REFRACTORY_FACTOR = 2.0
 """A new corrective pulse may start only this many perception delays after the last ended:
 the driver sees what its correction did before it decides again (ours)."""
@@ -710,6 +713,17 @@ def pulse_share(memory, driver):
 
 
 @njit(cache=True)
+def integral_trim(memory, error, driver, period):
+    """k_I·∫e dt [m]: the stabilisation level's shift of the far point, after adding the
+    lateral ``error`` to the target [m] over ``period`` s (none when ``period`` is 0),
+    limited to :data:`INTEGRAL_LIMIT` (anti-windup)."""
+    if period > 0.0:
+        limit = INTEGRAL_LIMIT / max(driver[_INTEGRAL_GAIN], 1e-9)
+        memory[INTEGRAL] = min(max(memory[INTEGRAL] + error * period, -limit), limit)
+    return driver[_INTEGRAL_GAIN] * memory[INTEGRAL]
+
+
+@njit(cache=True)
 def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, vehicle, memory,
                          period):  # fmt: skip
     """θ_intent [rad]: the wheel angle the driver aims for now (steps 1-5 of the module).
@@ -747,11 +761,7 @@ def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, v
     curvature = (1.0 - w) * _pursuit_curvature(s + far, target, vx, vy, course, *road) + (
         w * near_curvature
     )
-    if period > 0.0:
-        limit = INTEGRAL_LIMIT / max(driver[_INTEGRAL_GAIN], 1e-9)
-        error = target - lateral_offset
-        memory[INTEGRAL] = min(max(memory[INTEGRAL] + error * period, -limit), limit)
-    trim = driver[_INTEGRAL_GAIN] * memory[INTEGRAL]
+    trim = integral_trim(memory, target - lateral_offset, driver, period)
     curvature += 2.0 * math.sin(trim / far) / far + pulse
     mass, _inertia, a, b, cf, cr, ratio, _v_kin, _v_dyn, _tau_kin = vehicle
     wheelbase = a + b
@@ -781,7 +791,7 @@ def _straight_road_settles(driver, speed, lag, vehicle_lag, course0, dt, duratio
     steps = int(duration / dt + 0.5)
     delay = max(int(driver[_DELAY] / dt + 0.5), 1)
     buffer = np.zeros(delay)
-    frame = max(int(0.01 / dt + 0.5), 1)  # controller.simulation.VISUAL_PERIOD
+    frame = max(int(VISUAL_PERIOD / dt + 0.5), 1)
     far = max(u * driver[_FAR_TIME], driver[_MIN_FAR])
     w = driver[_NEAR_WEIGHT]
     command = 0.0
@@ -795,11 +805,7 @@ def _straight_road_settles(driver, speed, lag, vehicle_lag, course0, dt, duratio
                 return False  # a new pulse in the second half: it does not settle
             seen = course * (1.0 - pulse_share(memory, driver))
             target = aimed_lateral_offset(y, 0.0, satisficing_band(tlc, driver))
-            if period > 0.0:
-                limit = INTEGRAL_LIMIT / max(driver[_INTEGRAL_GAIN], 1e-9)
-                memory[INTEGRAL] = min(max(memory[INTEGRAL] + (target - y) * period, -limit),
-                                       limit)  # fmt: skip
-            trim = driver[_INTEGRAL_GAIN] * memory[INTEGRAL]
+            trim = integral_trim(memory, target - y, driver, period)
             command = (
                 (1.0 - w) * 2.0 * ((target - y) / far - seen) / far
                 - w * 2.0 * seen / driver[_NEAR_DISTANCE]

@@ -52,6 +52,7 @@ from controller.drive import DriveSpec
 from controller.driver import (
     N_DRIVER_COLUMNS,
     N_MEMORY,
+    VISUAL_PERIOD,
     DriverParams,
     delay_steps,
     driver_row,
@@ -105,9 +106,6 @@ NOISE_BLOCK = 1000
 stream, then the perceptual remnant's (one normal per step each)."""
 TELEMETRY_RATE = 100.0
 """Telemetry rows per second [Hz]."""
-VISUAL_PERIOD = 0.01
-"""The simulated driver renews its visual estimate (its intent) every this many s (ours:
-100 Hz, far below its perception-action delay, and a tenth of the kernel's cost)."""
 
 # Columns of the kernel's state table.
 S, LAT, HEAD, VY, YAW_RATE, WHEEL, WHEEL_RATE, SPEED, NOISE, TIME = range(10)

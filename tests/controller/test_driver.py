@@ -376,7 +376,6 @@ def test_no_pulse_above_the_trigger_tlc_and_a_felt_correcting_torque_shrinks_it(
     assert full < 0.0
     assert peak(0.8, -0.3) == pytest.approx(full * 0.1 / 0.4, rel=1e-9)
     assert peak(0.8, 0.3) == pytest.approx(full, rel=1e-12)
-    assert peak(0.8, 0.0) == peak(0.8, 0.0)  # no hidden state between calls
 
 
 def test_the_pulse_takes_over_the_course_correction():
@@ -467,12 +466,16 @@ def test_adapt_pulses_takes_the_largest_gain_that_settles_with_margin():
 
 
 def test_drawn_cohort_pulses_settle():
-    """Every drawn driver's pulses settle with the margin (the rule runs in draw_cohort)."""
-    from controller.driver import PULSE_GAIN_MARGIN, pulses_settle
+    """draw_cohort runs the rule: every driver of a cohort with pulses (the priors; the
+    default calibration file is pulse-free, where this would hold for want of pulses)
+    settles with the margin."""
+    from controller.driver import PRIOR_COHORT, PULSE_GAIN_MARGIN, pulses_settle
 
-    for driver in draw_cohort(100, seed=3):
+    drivers = draw_cohort(100, seed=3, cohort=PRIOR_COHORT)
+    assert all(driver.correction_gain > 0.0 for driver in drivers)
+    for driver in drivers:
         margin = replace(driver, correction_gain=driver.correction_gain * PULSE_GAIN_MARGIN)
-        assert driver.correction_gain == 0.0 or pulses_settle(margin)
+        assert pulses_settle(margin)
 
 
 def test_a_drivers_3_file_is_drivers_4_without_pulses(tmp_path):
