@@ -21,6 +21,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import re
+import threading
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -315,6 +316,11 @@ def open_session(zenoh_settings: ZenohSettings, *, node: str | None = None) -> z
     return zenoh.open(make_config(zenoh_settings, node=node))
 
 
+_KEPT = threading.local()
+"""`state` is set in each thread whose Python thread state `keep_thread_state` keeps: once
+per thread, however many handlers run in it."""
+
+
 def keep_thread_state() -> None:
     """Keep the calling thread's Python thread state for the life of the thread.
 
@@ -343,16 +349,12 @@ def in_network_thread(callback):
     every message made and freed one, which cost more CPU than the hop saved). (`indirect`
     is marked unstable in zenoh-python; without it, the default handler.)
     """
-    import threading
-
     import zenoh
 
-    kept = threading.local()
-
     def run(sample: zenoh.Sample) -> None:
-        if not hasattr(kept, "state"):
+        if not hasattr(_KEPT, "state"):
             keep_thread_state()
-            kept.state = True
+            _KEPT.state = True
         callback(sample)
 
     try:
