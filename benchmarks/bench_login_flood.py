@@ -50,7 +50,7 @@ PROBE_TIMEOUT = 60.0
 PROBE_PAUSE = 0.01
 """Pause between two probes [s]: some 10-20 samples per route and second, for a p99."""
 sys.path[:0] = [str(ROOT / "tests" / "backend")]
-from server_harness import free_port, stop, wait_healthy  # noqa: E402 (the tests' recipes)
+from server_harness import free_port, start_process, stop, wait_healthy  # noqa: E402 (the tests' recipes)
 
 COST_SOURCE = "127.0.0.250"
 """The address the refused-login cost is measured from (not one of the flood's)."""
@@ -94,15 +94,7 @@ class Server:
         argv = [sys.executable, "-c", "import sys; from backend.cli import main; sys.exit(main())"]
         argv += ["serve", "--port", str(self.port), "--data-dir", str(data_dir)]
         argv += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
-        with open(self.log, "wb") as out:
-            self.process = subprocess.Popen(
-                argv,
-                cwd=source,
-                env=env,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
+        self.process = start_process(argv, env=env, log=self.log, cwd=source)
         wait_healthy(self.process, self.url, self.log, 120.0)
 
     def close(self) -> None:

@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from processes import free_port, steerlab, stop
+from processes import free_port, start_process, steerlab, stop
 
 from backend.core.config import ZenohSettings
 from controller.drive import DriveSpec
@@ -577,15 +577,8 @@ class LabBeside:
         if self.background_session is not None:
             env["STEERLAB_LAB__BACKGROUND_SESSION"] = str(self.background_session).lower()
         argv = [*steerlab(), "run", "--rig", self.RIG, "--port", str(self.port), "--no-demo"]
-        with open(Path(self.folder.name) / "lab.log", "ab") as log:  # the lab keeps its copy
-            self.process = subprocess.Popen(
-                argv,
-                cwd=ROOT,
-                env=env,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
+        log = Path(self.folder.name) / "lab.log"
+        self.process = start_process(argv, env=env, log=log, cwd=ROOT)
         # the lab's rig nodes listen on the default loopback ports (7450, 7451)
         self.session = bench_session("tcp/127.0.0.1:7450", "tcp/127.0.0.1:7451")
 

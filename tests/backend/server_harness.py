@@ -97,18 +97,33 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
+def start_process(
+    argv: list[str], *, env: dict | None = None, log: Path | None = None, cwd: Path | None = None
+) -> subprocess.Popen:
+    """Start ``argv`` as a process of its own: in a session of its own (a signal to the
+    test's process group does not reach it; :func:`stop` ends it), with ``env`` on top of
+    this process's environment and its output appended to the file ``log`` (discarded
+    without one)."""
+    out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 (closed below)
+    try:
+        return subprocess.Popen(
+            argv,
+            cwd=cwd,
+            env={**os.environ, **(env or {})},
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    finally:
+        if log:
+            out.close()  # the process has its own copy
+
+
 def steerlab(
     name: str, *args: str, env: dict | None = None, log: Path | None = None
 ) -> subprocess.Popen:
-    """Start ``steerlab NAME ARGS`` as a process of its own."""
-    out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115
-    return subprocess.Popen(
-        [sys.executable, "-c", _NODE_RUNNER, name, *args],
-        env={**os.environ, **(env or {})},
-        stdout=out,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
+    """Start ``steerlab NAME ARGS`` as a process of its own (:func:`start_process`)."""
+    return start_process([sys.executable, "-c", _NODE_RUNNER, name, *args], env=env, log=log)
 
 
 def stop(process: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 10.0) -> None:
