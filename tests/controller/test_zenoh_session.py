@@ -119,11 +119,13 @@ def test_a_network_thread_keeps_its_python_thread_state():
     name = key("testrig-thread", "vehicle/state")
     seen = threading.local()
     counts: dict[int, int] = {}
-    python_threads = {thread.ident for thread in threading.enumerate()}
+    # kernel thread ids: a pthread id (`ident`) is reused by a later thread, and a zenoh
+    # thread of an earlier test that logged stays listed under it as a dummy thread
+    python_threads = {thread.native_id for thread in threading.enumerate()}
 
     def on_sample(sample: zenoh.Sample) -> None:
         seen.count = getattr(seen, "count", 0) + 1
-        counts[threading.get_ident()] = seen.count
+        counts[threading.get_native_id()] = seen.count
 
     with zenoh.open(make_config(listener)) as a, zenoh.open(make_config(dialler)) as b:
         b.declare_subscriber(name, in_network_thread(on_sample))
