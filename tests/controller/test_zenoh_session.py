@@ -119,9 +119,6 @@ def test_a_network_thread_keeps_its_python_thread_state():
     name = key("testrig-thread", "vehicle/state")
     seen = threading.local()
     counts: dict[int, int] = {}
-    # kernel thread ids: a pthread id (`ident`) is reused by a later thread, and a zenoh
-    # thread of an earlier test that logged stays listed under it as a dummy thread
-    python_threads = {thread.native_id for thread in threading.enumerate()}
 
     def on_sample(sample: zenoh.Sample) -> None:
         seen.count = getattr(seen, "count", 0) + 1
@@ -135,5 +132,13 @@ def test_a_network_thread_keeps_its_python_thread_state():
         for _ in range(200):
             publisher.put(b"state")
         assert wait_for(lambda: sum(counts.values()) >= before + 200)
-    assert not set(counts) & python_threads  # zenoh's own threads, not Python's
+        # zenoh's own threads, not Python's: no thread that Python started and that runs
+        # now has their kernel ids (threads that Python did not start are listed as dummy
+        # threads, also long after they ended, under ids that later threads reuse)
+        python_threads = {
+            thread.native_id
+            for thread in threading.enumerate()
+            if not isinstance(thread, threading._DummyThread)
+        }
+        assert not set(counts) & python_threads
     assert max(counts.values()) > 1
