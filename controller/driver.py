@@ -45,7 +45,11 @@ choice, its references and what is ours are in docs/science.md ("Simulated drive
 
    turned into a wheel angle by the driver's internal model of the car's steady-state
    response (4) of ``controller.vehicle``, scaled by its accuracy g:
-   θ_intent = g·i_s·(L + K_us·u²)·κ_cmd.
+   θ_intent = g·i_s·(L + K_us·u²)·κ_cmd. How actively the driver steers, k_s
+   (``steering_gain``, 1 for every drawn driver: a diagnostic, docs/science.md "How actively
+   people steer"), scales the feedback part of κ_cmd: κ_cmd → κ_bend + k_s·(κ_cmd − κ_bend),
+   κ_bend the blend of both points' pursuit from the car's own offset along the road's
+   tangent (what the bend alone asks).
 5. **Intermittent corrections** (drivers-4; Gordon & Srinivasan 2014; Martínez-García,
    Zhang & Gordon 2016; Markkula et al. 2018; Johns & Cole 2015): when the perceived TLC
    falls below ``correction_tlc`` the driver starts an open-loop corrective pulse, a
@@ -138,6 +142,9 @@ class DriverParams:
     """k_I = 1/T_I: integral gain on the lateral error to the target [1/s]."""
     model_gain: float = 1.0
     """g: accuracy of the internal model of the car's steering response [-] (1 = exact)."""
+    steering_gain: float = 1.0
+    """k_s: gain on the feedback part of the command (what the road's own bend does not
+    explain), how actively the driver steers [-] (1 = drivers-3)."""
     limb_stiffness: float = 15.0
     """K_limb: stiffness of the relaxed arms on the wheel [N·m/rad]."""
     limb_damping: float = 0.8
@@ -181,6 +188,7 @@ class DriverParams:
             "motor_noise_time",
             "min_far_distance",
             "model_gain",
+            "steering_gain",
             "satisficing_tlc",
             "compliance_time",
             "remnant_time",
@@ -228,6 +236,7 @@ PARAM_NAMES = tuple(f.name for f in fields(DriverParams))
     _CUT,
     _INTEGRAL_GAIN,
     _MODEL_GAIN,
+    _STEERING_GAIN,
     _LIMB_K,
     _LIMB_B,
     _CO_CONTRACTION,
@@ -496,12 +505,12 @@ CROSSOVER_LIMIT = 0.6
 def heading_gain(driver: DriverParams, speed: float = PAPER_SPEED) -> float:
     """Small-angle gain from heading error to commanded path curvature × speed [1/s].
 
-    Linearising step 4 on a straight road: κ_cmd ≈ −ψ·(2(1 − w)/(u·T_far) + 2w/D_near), so
-    the heading loop closes with gain u·κ_cmd/ψ = 2(1 − w)/T_far + 2w·u/D_near.
+    Linearising step 4 on a straight road: κ_cmd ≈ −k_s·ψ·(2(1 − w)/(u·T_far) + 2w/D_near),
+    so the heading loop closes with gain u·κ_cmd/ψ = k_s·(2(1 − w)/T_far + 2w·u/D_near).
     """
     w = driver.near_weight
     far = max(speed * driver.far_time, driver.min_far_distance)
-    return speed * (2.0 * (1.0 - w) / far + 2.0 * w / driver.near_distance)
+    return driver.steering_gain * speed * (2.0 * (1.0 - w) / far + 2.0 * w / driver.near_distance)
 
 
 def effective_delay(driver: DriverParams, wheel: SteeringWheelParams | None = None) -> float:
@@ -527,7 +536,7 @@ def adapt_to_delay(driver: DriverParams, limit: float = CROSSOVER_LIMIT) -> Driv
         return driver
     near_weight = driver.near_weight * limit / product
     near_part = 2.0 * near_weight * PAPER_SPEED / driver.near_distance
-    far_time = 2.0 * (1.0 - near_weight) / (limit / delay - near_part)
+    far_time = 2.0 * (1.0 - near_weight) / (limit / (driver.steering_gain * delay) - near_part)
     return replace(driver, far_time=far_time, near_weight=near_weight)
 
 
@@ -763,6 +772,14 @@ def intended_wheel_angle(s, lateral_offset, course_error, speed, driver, road, v
     )
     trim = integral_trim(memory, target - lateral_offset, driver, period)
     curvature += 2.0 * math.sin(trim / far) / far + pulse
+    gain = driver[_STEERING_GAIN]
+    if gain != 1.0:
+        # the feedback part is what the road's bend does not explain: the command less the
+        # pursuit of both points at the car's own offset seen along the road's tangent
+        bend = (1.0 - w) * _pursuit_curvature(
+            s + far, lateral_offset, vx, vy, road_heading, *road
+        ) + w * _pursuit_curvature(s + near, lateral_offset, vx, vy, road_heading, *road)
+        curvature = bend + gain * (curvature - bend)
     mass, _inertia, a, b, cf, cr, ratio, _v_kin, _v_dyn, _tau_kin = vehicle
     wheelbase = a + b
     understeer = (mass / wheelbase) * (b / cf - a / cr)
@@ -813,7 +830,7 @@ def _straight_road_settles(driver, speed, lag, vehicle_lag, course0, dt, duratio
                 + pulse
             )  # fmt: skip
         delayed = buffer[k % delay]
-        buffer[k % delay] = driver[_MODEL_GAIN] * command
+        buffer[k % delay] = driver[_MODEL_GAIN] * driver[_STEERING_GAIN] * command
         if lag > 0.0:
             curvature += (delayed - curvature) * min(dt / lag, 1.0)
         else:

@@ -290,15 +290,43 @@ def test_cohort_drivers_respect_the_crossover_limit():
     assert adapt_to_delay(fast) == fast
 
 
-def test_heading_gain_matches_linearised_intent():
+@pytest.mark.parametrize("steering_gain", [1.0, 1.6])
+def test_heading_gain_matches_linearised_intent(steering_gain):
     """heading_gain = −u·∂κ_cmd/∂ψ, by finite differences of the intent on a straight."""
-    driver = DriverParams(tolerance=1.0)
+    driver = DriverParams(tolerance=1.0, steering_gain=steering_gain)
     gain = VEHICLE.steering_ratio * (
         VEHICLE.wheelbase + VEHICLE.understeer_gradient * PAPER_SPEED**2
     )
     h = 1e-6
     slope = (_intent(50.0, 0.0, h, driver=driver) - _intent(50.0, 0.0, -h, driver=driver)) / (2 * h)
     assert -PAPER_SPEED * slope / gain == pytest.approx(heading_gain(driver), rel=1e-4)
+
+
+def test_steering_gain_scales_the_feedback_not_the_bend():
+    """k_s scales what the road's bend does not explain: on the centre line of the curve,
+    parallel to it, the intent is the steady-state steer of the curve (the vehicle's own
+    formula) whatever k_s; the answer to a course error is k_s times larger."""
+    s_mid = 400.0 + 109.0 - 30.0
+    steady = VEHICLE.steering_ratio * VEHICLE.steady_state_steer(PAPER_SPEED, 500.0)
+    base = dict(far_time=1.5, near_weight=0.2, tolerance=0.0)
+    answers = {}
+    for k in (0.6, 1.0, 1.8):
+        driver = DriverParams(steering_gain=k, **base)
+        assert _intent(s_mid, 0.0, 0.0, driver=driver) == pytest.approx(steady, rel=1e-9)
+        answers[k] = _intent(s_mid, 0.0, 0.01, driver=driver) - steady
+    assert answers[1.0] < 0.0
+    for k in (0.6, 1.8):
+        assert answers[k] == pytest.approx(k * answers[1.0], rel=1e-6)
+
+
+def test_an_active_driver_adapts_to_its_delay():
+    """A driver with a high steering gain keeps heading gain × effective delay within the
+    limit by looking further ahead (adapt_to_delay)."""
+    active = DriverParams(steering_gain=2.0, perception_delay=0.25)
+    assert heading_gain(active) * effective_delay(active) > CROSSOVER_LIMIT
+    adapted = adapt_to_delay(active)
+    assert adapted.far_time > active.far_time
+    assert heading_gain(adapted) * effective_delay(adapted) == pytest.approx(CROSSOVER_LIMIT)
 
 
 def test_params_table_order():
