@@ -5,11 +5,13 @@ study's Table-1 drives (the 3 m test drives, 10-150 s, at 1 kHz, through the sam
 simulation and measures as `steerlab simulate`) with the cohort of the calibration file,
 and prints the three figures: cell means within 10 % of Table 1 (of 14), between-participant
 SDs within ×1.5 (of 14), significance rows with the paper's pattern (of 5), then the
-comparison table of the last seed. With ``--full``, also runs the whole study
-(`steerlab simulate --participants 24`, every drive) once and prints its wall time.
+comparison table of the last seed. With ``--misses``, also each seed's cells and rows that
+miss (mean off in %, SD as a multiple of the paper's, pairs found). With ``--full``, also
+runs the whole study (`steerlab simulate --participants 24`, every drive) once and prints its
+wall time.
 
-Usage: ``.venv/bin/python benchmarks/bench_drivers.py [--seeds 101,202,303] [--full]
-[--calibration FILE]`` (``--calibration``: check a candidate cohort file, not the
+Usage: ``.venv/bin/python benchmarks/bench_drivers.py [--seeds 101,202,303] [--misses]
+[--full] [--calibration FILE]`` (``--calibration``: check a candidate cohort file, not the
 simulator's own; a file fitted to another driver-model version is refused; the
 whole study of ``--full`` always uses the simulator's own).
 """
@@ -30,6 +32,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--dt", type=float, default=0.001)
     parser.add_argument("--full", action="store_true", help="also time the whole study")
+    parser.add_argument("--misses", action="store_true", help="list each seed's misses")
     parser.add_argument("--calibration", type=Path, default=None,
                         help="cohort file to check (default: the simulator's own)")  # fmt: skip
     args = parser.parse_args()
@@ -66,6 +69,8 @@ def main() -> None:
             f"significance rows {f['patterns_ok']}/{f['patterns_total']} "
             f"({wall:.0f} s for {len(pool)} drives)"
         )
+        if args.misses:
+            print("  " + misses(cells, rows))
         markdown = comparison_markdown(cells, rows, title=f"seed {seed}")
     print()
     print(markdown)
@@ -78,6 +83,24 @@ def main() -> None:
                      jobs=args.jobs, progress=False)  # fmt: skip
             print(f"whole study, {args.participants} participants: "
                   f"{time.perf_counter() - started:.0f} s wall ({args.jobs} jobs)")  # fmt: skip
+
+
+def misses(cells, rows) -> str:
+    """One line: the cells whose mean or SD misses the bar, and the rows whose pattern does."""
+    short = {"mean_abs_lateral_position": "|y|", "sd_lateral_position": "SD y",
+             "median_tlc": "TLC", "sd_steering_wheel_angle_deg": "SD wheel",
+             "mean_abs_guidance_torque": "torque"}  # fmt: skip
+    parts = []
+    for cell in cells.itertuples(index=False):
+        name = f"{short.get(cell.measure, cell.measure)} {cell.condition}"
+        if not cell.mean_ok:
+            parts.append(f"{name} mean {cell.mean_off_percent:+.0f} %")
+        if not cell.sd_ok:
+            parts.append(f"{name} SD x{cell.sd_ratio:.2f}")
+    for row in rows.itertuples(index=False):
+        if not row.pattern_ok:
+            parts.append(f"row {short.get(row.measure, row.measure)}: {row.pairs}")
+    return "misses: " + ("; ".join(parts) or "none")
 
 
 if __name__ == "__main__":
