@@ -31,14 +31,6 @@ import math
 import numpy as np
 import pandas as pd
 
-MEASURES = (
-    ("sd_steering_wheel_angle_deg", "SD wheel angle"),
-    ("median_tlc", "median TLC"),
-    ("mean_abs_lateral_position", "mean |lat. pos.|"),
-    ("sd_lateral_position", "SD lat. pos."),
-)
-CONDITIONS = ("MAN", "REF", "TLC")
-
 
 def gain_plan(n_participants, seed, protocol, cohort, gain_range, remnant_power, guided=1.0):
     """The Table-1 plan of one seed with each participant's steering gain drawn (above), and
@@ -77,7 +69,7 @@ def main() -> None:
     if len(gain_range) != 2 or not 0.0 < gain_range[0] <= gain_range[1]:
         parser.error("--gains must be LOW,HIGH with 0 < LOW <= HIGH")
 
-    from bench_wheel_spread import measure_plan
+    from bench_wheel_spread import CONDITIONS, MEASURES, measure_plan
 
     from backend.analysis.calibration import bar_figures, table1_comparison
     from backend.analysis.tables import PAPER_TABLE1
