@@ -292,10 +292,23 @@ def _from_unit(unit: Sequence[float], keys: Sequence[str]) -> dict:
     }
 
 
+def fit_keys(cohort) -> list[str]:
+    """The keys of :data:`FIT_PARAMETERS` that are parameters of ``cohort`` (a pulse-free
+    cohort, read from a ``drivers-3`` file, has no pulse keys)."""
+    keys = []
+    for key, _, _ in FIT_PARAMETERS:
+        try:
+            cohort.fit_value(key)
+        except ValueError:
+            continue
+        keys.append(key)
+    return keys
+
+
 def start_values(cohort, keys: Sequence[str] | None = None) -> list[float]:
-    """The cohort's current values of ``keys`` (default: all :data:`FIT_PARAMETERS`),
-    clipped into their bounds."""
-    keys = [key for key, _, _ in FIT_PARAMETERS] if keys is None else keys
+    """The cohort's current values of ``keys`` (default: all its :func:`fit_keys`), clipped
+    into their bounds."""
+    keys = fit_keys(cohort) if keys is None else keys
     return [min(max(cohort.fit_value(key), lo), hi) for key, lo, hi in _bounds(keys)]
 
 
@@ -331,16 +344,23 @@ def calibrate(
     studies, the same ``seeds`` for every candidate (common random numbers). Returns the
     calibration record (:func:`write_calibration` writes it; with ``checkpoint``, the best
     record so far is written there after every evaluation, so a stopped fit loses nothing).
-    ``parameters``: the keys of :data:`FIT_PARAMETERS` to search (default: all); the others
-    keep their start values and are written with them.
+    ``parameters``: the keys of :data:`FIT_PARAMETERS` to search (default: all the start
+    cohort has, :func:`fit_keys`); the others keep their start values and are written with
+    them. The record is of the start cohort's model version: a pulse-free start (the default
+    ``drivers-3`` file) is fitted and written pulse-free.
     """
     from scipy.optimize import minimize
 
-    from controller.driver import MODEL_VERSION, load_cohort
+    from controller.driver import load_cohort
 
     base = start if start is not None else load_cohort()
-    all_keys = [key for key, _, _ in FIT_PARAMETERS]
+    all_keys = fit_keys(base)
     keys = list(parameters) if parameters else all_keys
+    missing = sorted(set(keys) - set(all_keys))
+    if missing:
+        raise ValueError(
+            f"the start cohort ({base.model_version}) has no parameter {', '.join(missing)}"
+        )
     fixed = dict(zip(all_keys, start_values(base), strict=True))
     history = []
     started = time.monotonic()
@@ -367,7 +387,7 @@ def calibrate(
     def record(converged: bool) -> dict:
         best = min(history, key=lambda h: h["loss"])
         return {
-            "model_version": MODEL_VERSION,
+            "model_version": base.model_version,
             "fit": best["fit"],
             "loss": best["loss"],
             "figures_on_calibration_seeds": best["figures"],

@@ -40,10 +40,11 @@ def run(args: argparse.Namespace) -> int:
     from backend.analysis.calibration import (
         FIT_PARAMETERS,
         calibrate,
+        fit_keys,
         warm_start,
         write_calibration,
     )
-    from controller.driver import DEFAULT_CALIBRATION, PRIOR_COHORT
+    from controller.driver import DEFAULT_CALIBRATION, PRIOR_COHORT, load_cohort
     from protocols import load_protocol
 
     try:
@@ -65,6 +66,12 @@ def run(args: argparse.Namespace) -> int:
         start = warm_start(args.start)
     elif args.from_priors:
         start = PRIOR_COHORT
+    lacking = sorted(set(searched) - set(fit_keys(start or load_cohort())))
+    if lacking:
+        raise SystemExit(
+            f"steerlab calibrate: the start cohort has no parameter {', '.join(lacking)} "
+            "(a pulse-free drivers-3 file has no pulse keys: start from priors or a drivers-4 file)"
+        )
     record = calibrate(
         load_protocol(args.protocol),
         seeds=seeds,

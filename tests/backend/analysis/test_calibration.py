@@ -156,6 +156,7 @@ def test_calibration_file_is_read_and_its_version_checked(tmp_path):
         ["--dt", "0.5"],
         ["--fit", "limb_damping.location"],
         ["--start", "no-such-file.json"],
+        ["--fit", "correction_gain.location"],  # the default file is pulse-free (drivers-3)
     ],
 )
 def test_calibrate_refuses_bad_settings_before_simulating(argv, tmp_path):
@@ -165,3 +166,38 @@ def test_calibrate_refuses_bad_settings_before_simulating(argv, tmp_path):
     with pytest.raises(SystemExit, match="steerlab calibrate"):
         cli_main(["calibrate", "--out", str(out), *argv])
     assert not out.exists()
+
+
+def test_a_pulse_free_cohort_is_fitted_and_written_pulse_free():
+    """The default cohort (a drivers-3 file, no pulse parameters) is a valid start: its fit
+    keys are those it has, and the record it gives is of its own model version."""
+    from backend.analysis.calibration import calibrate, fit_keys
+    from controller.driver import PULSE_FREE_VERSION
+    from protocols import load_protocol
+
+    cohort = load_cohort()
+    assert cohort.model_version == PULSE_FREE_VERSION
+    keys = fit_keys(cohort)
+    assert "correction_gain.location" not in keys and "remnant.location" in keys
+    assert set(keys) | {k for k, _, _ in FIT_PARAMETERS if k.startswith("correction_")} == {
+        k for k, _, _ in FIT_PARAMETERS
+    }
+    assert len(start_values(cohort)) == len(keys)
+    protocol = load_protocol("oudshoorn2018")
+    settings = dict(seeds=[3], n_participants=2, dt=0.01, evaluations=1, log=lambda _: None)
+    record = calibrate(protocol, parameters=["curve_cut.location"], **settings)
+    assert record["model_version"] == PULSE_FREE_VERSION
+    assert not any(key.startswith("correction_") for key in record["fit"])
+    assert _cohort_of_record(record).model_version == PULSE_FREE_VERSION
+    with pytest.raises(ValueError, match=r"no parameter correction_gain\.location"):
+        calibrate(protocol, parameters=["correction_gain.location"], **settings)
+
+
+def _cohort_of_record(record):
+    import tempfile
+    from pathlib import Path
+
+    from backend.analysis.calibration import write_calibration
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return load_cohort(write_calibration(record, Path(tmp) / "fit.json"))
