@@ -16,6 +16,7 @@ EEVDF time slice first (`slice_experiment.set_fair_slice`).
 from __future__ import annotations
 
 import argparse
+import array
 import json
 import time
 
@@ -42,9 +43,11 @@ def main() -> int:
     period = 1.0 / args.rate
     steps = round(args.seconds * args.rate)
     late, worst = 0, 0.0
+    late_runs, run, longest_run = 0, 0, 0
+    latenesses = array.array("d", bytes(8 * steps))  # preallocated: no growing in the loop
     origin, ticks = clock(), 0
     waited, wake_ups = _run_queue_wait()
-    for _ in range(steps):
+    for step in range(steps):
         ticks += 1
         deadline = origin + ticks * period
         remaining = deadline - clock()
@@ -52,16 +55,28 @@ def main() -> int:
             time.sleep(remaining)
         now = clock()
         lateness = now - deadline
+        latenesses[step] = lateness
         worst = max(worst, lateness)
         if lateness > 0.5 * period:
             late += 1
+            late_runs += run == 0
+            run += 1
+            longest_run = max(longest_run, run)
             if lateness > RESYNC_AFTER:
                 origin, ticks = now, 0
+        else:
+            run = 0
         while clock() - now < work:
             pass
     waited_after, wake_ups_after = _run_queue_wait()
     wait_us = (waited_after - waited) / 1e3 / max(1, wake_ups_after - wake_ups)
-    result = {"steps": steps, "late_steps": late, "max_lateness_ms": worst * 1e3}
+    ordered = sorted(latenesses)
+    quantiles = {
+        f"lateness_p{q:g}_ms": 1e3 * ordered[min(steps - 1, int(q / 100 * steps))]
+        for q in (50, 99, 99.9)
+    }
+    result = {"steps": steps, "late_steps": late, "max_lateness_ms": worst * 1e3, **quantiles}
+    result |= {"late_runs": late_runs, "longest_late_run": longest_run}
     print(json.dumps({**result, "run_queue_wait_us": wait_us, **_scheduling()}))
     return 0
 

@@ -5,7 +5,12 @@ echoes the state's `seq` and `t`, from the subscriber's callback, on a publisher
 controller's settings. No law, no safety layer, no second thread: what is left is zenoh,
 the Python callback and the machine. `--direct` answers in zenoh's own network thread
 (`controller.zenoh_session.in_network_thread`, as the rig nodes do) instead of
-zenoh-python's default callback thread.
+zenoh-python's default callback thread. Its answers name the law of the last
+`trial/command` it heard ("man" before any), as the controller's do: the sim counts another
+law's torque as not fresh, so the echo can answer a lab's drive in place of the
+controller. With `STEERLAB_RIG_TRACE` set it
+records each state's receive and answer times as the controller does
+(`controller.rig_trace`).
 
     .venv/bin/python benchmarks/zenoh_echo.py --rig benchecho --listen tcp/127.0.0.1:17552
 
@@ -16,16 +21,20 @@ tls/HOST:7447 --role controller` (credentials from the settings' folder).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import struct
 import threading
+import time
 
 import zenoh
 
 from backend.core.config import get_settings
-from controller.messages import GuidanceCommand
+from controller.messages import GuidanceCommand, MessageError, TrialCommand
+from controller.rig_trace import TRACE_STATE, rig_trace
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
+    TRIAL_COMMAND,
     VEHICLE_STATE,
     in_network_thread,
     key,
@@ -55,15 +64,30 @@ def main() -> int:
     settings = get_settings().zenoh.model_copy(update={k: v for k, v in given.items() if v})
     with zenoh.open(make_config(settings, node=args.role)) as session:
         publisher = real_time_publisher(session, key(args.rig, GUIDANCE_TORQUE))
+        trace = rig_trace("echo", state=TRACE_STATE)
+        law = ["man"]
 
         def on_state(sample: zenoh.Sample) -> None:
+            received = time.perf_counter()
             seq, t = SEQ_AND_T.unpack_from(sample.payload.to_bytes())
-            publisher.put(GuidanceCommand(seq, t, 0.0, "MAN").to_bytes())
+            publisher.put(GuidanceCommand(seq, t, 0.0, law[0]).to_bytes())
+            if trace is not None:
+                trace.state.add(seq, received, time.perf_counter())
 
         handler = in_network_thread(on_state) if args.direct else on_state
         session.declare_subscriber(key(args.rig, VEHICLE_STATE), handler)
+
+        def on_command(sample: zenoh.Sample) -> None:
+            with contextlib.suppress(MessageError):
+                drive = TrialCommand.from_bytes(sample.payload).drive
+                if drive is not None:
+                    law[0] = drive.law
+
+        session.declare_subscriber(key(args.rig, TRIAL_COMMAND), on_command)
         while not stop.wait(0.5):
             pass
+        if trace is not None:
+            trace.save()
     return 0
 
 

@@ -60,6 +60,7 @@ from controller.messages import (
     WheelState,
 )
 from controller.motors.base import MotorBackend
+from controller.rig_trace import TRACE_STATE, rig_trace
 from controller.safety import SafetyFilter, SafetyLimits
 from controller.vehicle import front_axle_speed, path_curvature
 from controller.vocabulary import check_law
@@ -436,6 +437,8 @@ def main(
         )
         health_publisher = session.declare_publisher(health_key(rig, NODE))
 
+        trace = rig_trace(NODE, state=TRACE_STATE)
+
         def on_state(sample: zenoh.Sample) -> None:
             received = clock()
             with lock:
@@ -443,7 +446,10 @@ def main(
                 command = core.handle_state(sample.payload, received)
                 if command is not None:
                     torque_publisher.put(command.to_bytes())
-                    core.record_latency(clock() - received)
+                    answered = clock()
+                    core.record_latency(answered - received)
+                    if trace is not None:
+                        trace.state.add(command.seq, received, answered)
             if idle:
                 wake.set()
 
@@ -490,5 +496,7 @@ def main(
                 zero = core.shutdown(clock())
                 with contextlib.suppress(zenoh.ZError):
                     torque_publisher.put(zero.to_bytes())
+            if trace is not None:
+                trace.save()
             log.info("controller stopped: torque zero")
     return 0

@@ -57,6 +57,7 @@ from controller.messages import (
     VehicleState,
     WheelState,
 )
+from controller.rig_trace import TRACE_STEP, TRACE_TORQUE, rig_trace
 from controller.safety import SafetyFilter, SafetyLimits
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
@@ -563,6 +564,8 @@ class _Schedule:
         self.window_steps = 0
         self.window_late = 0
         self.window_max_lateness = 0.0
+        self.deadline = math.nan
+        """When the step the last `wait` waited for was due [s]."""
 
     def restart(self) -> None:
         """A new schedule: its first step is due one period from now."""
@@ -573,7 +576,7 @@ class _Schedule:
         """Sleep (then spin `options.spin`) until the next deadline; returns the lateness
         [s]."""
         self.ticks += 1
-        deadline = self.origin + self.ticks * self.period
+        self.deadline = deadline = self.origin + self.ticks * self.period
         remaining = deadline - self.clock()
         if remaining > self.options.spin:
             time.sleep(remaining - self.options.spin)
@@ -639,12 +642,16 @@ def main(
         }
 
         round_trips = RoundTrips(options.rate)
+        trace = rig_trace(NODE, step=TRACE_STEP, torque=TRACE_TORQUE)
 
         def publish(messages: list[Any]) -> None:
             for message in messages:
                 if type(message) is WireState:
-                    round_trips.sent(message.seq, clock())
+                    sent = clock()
+                    round_trips.sent(message.seq, sent)
                     state_publisher.put(message.payload)
+                    if trace is not None:
+                        trace.step.add(message.seq, schedule.deadline, woke, sent)
                 else:
                     publishers[type(message)].put(message.to_bytes())
             if lsl is not None:
@@ -655,6 +662,8 @@ def main(
             command = core.handle_torque(sample.payload)
             if command is not None:
                 round_trips.answered(command.seq, received)
+                if trace is not None:
+                    trace.torque.add(command.seq, received)
 
         def on_command(sample: zenoh.Sample) -> None:
             command = core.parse_command(sample.payload)
@@ -685,10 +694,12 @@ def main(
                     publish(core.handle_command(command, clock()))
                     if core.running and not was_running:
                         round_trips.restart()
+                        woke = schedule.deadline = math.nan
                         publish(core.first_messages())
                         schedule.restart()
                 if core.running:
-                    schedule.wait()
+                    lateness = schedule.wait()
+                    woke = schedule.deadline + lateness
                     publish(core.step(clock()))
                 else:
                     stop.wait(0.005)
@@ -728,6 +739,8 @@ def main(
         finally:
             if core.running:
                 publish(core._end("aborted", "sim node stopped"))
+            if trace is not None:
+                trace.save()
             log.info(
                 "sim node stopped: %d steps, %d late, %d resyncs",
                 core.steps,

@@ -4,16 +4,21 @@ On this (shared, busy) machine with the normal scheduler. Not a latency test: an
 may come late (the benchmark, `benchmarks/bench_rig.py`, measures how late); what must not
 happen is a state that never reaches the controller or whose answer never reaches the
 sim. The sim's own accounting (`health/sim`: unanswered states minus answers that came
-after the verdict) and the controller's (`states`, `answers`, seq gaps) must both say so.
+after the verdict) and the controller's (`states`, `answers`, seq gaps) must both say so,
+and so must their traces (`controller.rig_trace`), which also show that neither process
+ran a full garbage collection during the drive (start-up garbage is frozen and the hot
+paths keep nothing the collector tracks).
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 import zenoh
 from system_harness import free_port, wait_for
@@ -21,6 +26,7 @@ from system_harness import free_port, wait_for
 from backend.core.config import ZenohSettings
 from controller.drive import DriveSpec
 from controller.messages import Health, TrialCommand, TrialStatus
+from controller.rig_trace import TRACE_VARIABLE
 from controller.zenoh_session import TRIAL_COMMAND, TRIAL_STATUS, health_key, key, make_config
 
 pytestmark = pytest.mark.timeout(300)
@@ -34,11 +40,13 @@ def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
     sim_endpoint = f"tcp/127.0.0.1:{free_port()}"
     controller_endpoint = f"tcp/127.0.0.1:{free_port()}"
     common = ["--rig", RIG, "--log-level", "WARNING"]
+    trace = tmp_path / "trace"
     processes = [
         subprocess.Popen(
             [*STEERLAB, name, *common, "--listen", listen, "--connect", connect],
             stdout=open(tmp_path / f"{name}.log", "wb"),  # noqa: SIM115
             stderr=subprocess.STDOUT,
+            env={**os.environ, TRACE_VARIABLE: str(trace)},
         )
         for name, listen, connect in (
             ("controller", controller_endpoint, sim_endpoint),
@@ -105,3 +113,18 @@ def test_every_state_of_a_10_s_drive_at_1_khz_is_answered(tmp_path):
     assert never_reached == 0, where
     assert controller["states"] - before["states"] == states, controller
     assert controller["answers"] - before["answers"] == states, controller
+
+    # The traces, written as the nodes stopped: every state went out and was answered.
+    (sim_file,) = trace.glob("sim-*.npz")
+    (controller_file,) = trace.glob("controller-*.npz")
+    with np.load(sim_file) as sim_trace, np.load(controller_file) as controller_trace:
+        steps, torques = sim_trace["step"], sim_trace["torque"]
+        np.testing.assert_array_equal(steps[:, 0], np.arange(states))
+        answered = controller_trace["state"]
+        assert set(answered[:, 0].astype(int)) == set(range(states))
+        assert set(range(states)) <= set(torques[:, 0].astype(int))
+        drive = (steps[0, 3], steps[-1, 3])  # the first state's publishing to the last's
+        for node, collections in (("sim", sim_trace["gc"]), ("controller", controller_trace["gc"])):
+            full = collections[(collections[:, 0] == 2) & (collections[:, 2] > drive[0])]
+            full = full[full[:, 1] < drive[1]]
+            assert len(full) == 0, f"the {node} ran full collections during the drive: {full}"
