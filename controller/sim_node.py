@@ -476,20 +476,24 @@ class RoundTrips:
     arrival of the first torque answering it, and the states left unanswered.
 
     A state counts as unanswered when no answer has come `unanswered_after` seconds after
-    it went out (the verdict falls when the state that many steps later is published); an
-    answer that still comes later counts in `late_answers`, so unanswered − late answers
-    is what was lost on the way. `sent` runs in the stepping thread, `answered` in zenoh's
-    network thread; under the GIL their few list updates need no lock.
+    it went out (the verdict falls at the first state published that long after it: by
+    time, not by a count of steps, so the burst of steps that catches up after a stall
+    does not judge states sent milliseconds before); an answer that still comes later
+    counts in `late_answers`, so unanswered − late answers is what was lost on the way.
+    `sent` runs in the stepping thread, `answered` in zenoh's network thread; under the GIL
+    their few list updates need no lock.
     """
 
     PENDING, ANSWERED, JUDGED = 0, 1, 2
 
     def __init__(self, rate: float, unanswered_after: float = 0.050, size: int = 8192) -> None:
-        self.lag = max(1, math.ceil(unanswered_after * rate))
-        self.size = max(size, 2 * self.lag)
+        self.after = unanswered_after
+        self.size = max(size, 4 * math.ceil(unanswered_after * rate))
         self._sent_at = [math.nan] * self.size
         self._seq = [-1] * self.size
         self._slot = [self.ANSWERED] * self.size
+        self._oldest = 0
+        """The oldest seq without a verdict yet."""
         self._window: list[float] = []
         self.unanswered = 0
         self.late_answers = 0
@@ -498,17 +502,24 @@ class RoundTrips:
     def restart(self) -> None:
         """A new trial: its seq starts again at 0."""
         self._seq = [-1] * self.size
+        self._oldest = 0
 
     def sent(self, seq: int, now: float) -> None:
+        due = now - self.after
+        oldest = self._oldest
+        while oldest < seq:  # the verdicts that are due (and any the ring would overwrite)
+            slot = oldest % self.size
+            if self._seq[slot] == oldest:
+                if self._sent_at[slot] > due and seq - oldest < self.size:
+                    break
+                if self._slot[slot] == self.PENDING:
+                    self._slot[slot] = self.JUDGED
+                    self.unanswered += 1
+                    self.window_unanswered += 1
+            oldest += 1
+        self._oldest = oldest
         slot = seq % self.size
         self._sent_at[slot], self._seq[slot], self._slot[slot] = now, seq, self.PENDING
-        judged = seq - self.lag
-        if judged >= 0:
-            slot = judged % self.size
-            if self._seq[slot] == judged and self._slot[slot] == self.PENDING:
-                self._slot[slot] = self.JUDGED
-                self.unanswered += 1
-                self.window_unanswered += 1
 
     def answered(self, seq: int, now: float) -> None:
         slot = seq % self.size

@@ -21,6 +21,9 @@ def test_round_trips_match_a_brute_force_count():
     rng = np.random.default_rng(4)
     n = 3000
     sent = np.arange(n) / rate
+    # a 0.2 s stall, then the sim's catch-up burst: 100 states within 1 ms
+    sent[1000:1100] = 1.2 + np.arange(100) * 1e-5
+    sent[1100:] += 0.2
     # answers: most within a few ms, some after the verdict, some never
     delay = rng.exponential(0.002, n)
     delay[rng.choice(n, 40, replace=False)] = 0.2  # late
@@ -32,10 +35,10 @@ def test_round_trips_match_a_brute_force_count():
     for t, kind, seq in sorted(events):
         (trips.answered if kind else trips.sent)(seq, t)
     report = trips.window()
-    lag = trips.lag
-    judged = np.arange(n) < n - lag  # the last `lag` states have no verdict yet
-    # a state is judged when state seq + lag goes out, at sent[seq + lag]
-    verdict_time = sent + lag / rate
+    # a state is judged when the first state sent `after` or more after it goes out
+    judge = np.searchsorted(sent - after, sent, side="left")
+    judged = judge < n  # the last ones have no verdict yet
+    verdict_time = np.where(judged, sent[np.minimum(judge, n - 1)], np.inf)
     unanswered = judged & ~(sent + delay < verdict_time)
     late = unanswered & np.isfinite(delay)
     on_time = ~unanswered & np.isfinite(delay) & (sent + delay < verdict_time)
@@ -46,6 +49,22 @@ def test_round_trips_match_a_brute_force_count():
     on_time_delays = np.sort(delay[on_time | (~judged & np.isfinite(delay))]) * 1e3
     assert report["round_trip_max_ms"] == pytest.approx(on_time_delays[-1], abs=1e-6)
     assert report["round_trip_p50_ms"] == pytest.approx(np.percentile(on_time_delays, 50), abs=0.05)
+
+
+def test_a_catch_up_burst_is_judged_by_time_not_by_steps():
+    """After a stall the sim publishes the missed steps at once; each is answered 5 ms
+    after it went out, so none is unanswered (counting 50 steps, the rule of before, judged
+    each burst state when the state 50 steps later went out, microseconds after it)."""
+    trips = RoundTrips(1000.0)
+    events = []
+    for seq in range(300):
+        t = seq * 0.001 if seq < 100 else 0.2 + seq * 1e-6 if seq < 200 else seq * 0.001 + 0.1
+        events += [(t, 0, seq), (t + 0.005, 1, seq)]
+    for t, kind, seq in sorted(events):
+        (trips.answered if kind else trips.sent)(seq, t)
+    report = trips.window()
+    assert report["unanswered_states"] == 0 and report["late_answers"] == 0
+    assert report["round_trip_max_ms"] == pytest.approx(5.0)
 
 
 def test_round_trips_restart_ignores_answers_to_the_previous_trial():
