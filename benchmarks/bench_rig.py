@@ -23,10 +23,18 @@ vs TCP through the router and the router vs the direct peer link read off one ta
 `--with-lab` runs the lab beside all of it: `steerlab run` (server, 3D view, its own sim
 and controller) recording a drive, with the console's session page (3D view embedded)
 open in headless Chromium, and prints the lab drive's own late steps and lost states.
+`--lab-responder echo` drives the same lab with the bare echo answering its states in the
+controller's place (`--lab-responder steerlab --lab-responder echo` alternates them: the
+drive's same-run floor). The lab's sim and responder record every state's times
+(`controller.rig_trace`), so each drive also prints its round trips from the traces (the
+states answered after 50 ms, p99), its stalls (runs of late states) with the leg that held
+each up, the garbage collections and what the machine did meanwhile (steal, idle,
+runnable threads: `MachineSampler`); `BENCH_RIG_KEEP_TRACE=DIR` keeps the trace files.
 
 Usage: .venv/bin/python benchmarks/bench_rig.py [--seconds 5] [--reps 3] [--rate 1000]
        [--trial-seconds 60] [--skip-trial] [--tls] [--with-lab] [--realtime N]
-       [--nice N] [--compare-with DIR]
+       [--nice N] [--compare-with DIR] [--lab-only --lab-seconds 300
+       --lab-responder steerlab --lab-responder echo]
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ import contextlib
 import json
 import math
 import os
+import shlex
 import shutil
 import signal
 import socket
@@ -54,6 +63,7 @@ from backend.core.config import ZenohSettings
 from controller.drive import DriveSpec
 from controller.health import quiet_interpreter
 from controller.messages import GuidanceCommand, Health, TrialCommand, TrialStatus, VehicleState
+from controller.rig_trace import TRACE_VARIABLE
 from controller.zenoh_session import (
     GUIDANCE_TORQUE,
     TRIAL_COMMAND,
@@ -517,6 +527,37 @@ def sim_trial(trial_seconds: float | None, root: Path | None = None) -> dict[str
     }
 
 
+class MachineSampler:
+    """Every `period` seconds, from /proc/stat: the time [perf_counter s], the CPU time
+    the hypervisor took from this machine's virtual CPUs so far (steal [s]), the idle time
+    so far [s] and the runnable threads at that moment (`procs_running`); to tell a stall
+    of the whole machine from one of the lab's processes."""
+
+    def __init__(self, period: float = 0.05) -> None:
+        self.period = period
+        self.samples: list[tuple[float, float, float, int]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="machine-sampler", daemon=True)
+        self._tick = os.sysconf("SC_CLK_TCK")
+
+    def __enter__(self) -> MachineSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            with contextlib.suppress(OSError, ValueError):
+                text = Path("/proc/stat").read_text().splitlines()
+                cpu = [int(x) for x in text[0].split()[1:]]
+                running = next(int(line.split()[1]) for line in text if line.startswith("procs_r"))
+                steal, idle = cpu[7] / self._tick, (cpu[3] + cpu[4]) / self._tick
+                self.samples.append((time.perf_counter(), steal, idle, running))
+
+
 class LabBeside:
     """`steerlab run` in a temporary data folder recording one drive, with the console's
     session page (3D view embedded) open in headless Chromium; closes it all on exit."""
@@ -532,8 +573,13 @@ class LabBeside:
         browser_plain_nice: bool = False,
         view_paused: bool = False,
         background_session: bool | None = None,
+        responder: str = "steerlab",
     ) -> None:
         self.drive_seconds = drive_seconds
+        self.responder = responder
+        """Who answers the lab's states: "steerlab" (its `steerlab controller`) or "echo"
+        (the bare zenoh echo in its place: the drive's floor)."""
+
         self.background_nice = background_nice
         """`lab.background_nice` of this lab (None: the setting's default)."""
         self.background_session = background_session
@@ -555,6 +601,12 @@ class LabBeside:
         self.session: zenoh.Session | None = None
         self.health: dict[str, Health] = {}
         self.first_health: dict[str, Health] = {}
+        self.trace = Path(self.folder.name) / "trace"
+        """Where the lab's sim and its responder write their `controller.rig_trace`."""
+        self.trace_figures: dict = {}
+        """What the trace says, once the lab has stopped (`trace_figures`)."""
+        self.echo_pid: int | None = None
+        self.machine = MachineSampler()
 
     def __enter__(self) -> LabBeside:
         try:
@@ -571,12 +623,24 @@ class LabBeside:
             "STEERLAB_DATA_DIR": self.folder.name,
             "STEERLAB_ADMIN_PASSWORD": self.PASSWORD,
             "STEERLAB_VIEWER__PORT": str(self.viewer_port),
+            TRACE_VARIABLE: str(self.trace),
         }
         if self.background_nice is not None:
             env["STEERLAB_LAB__BACKGROUND_NICE"] = str(self.background_nice)
         if self.background_session is not None:
             env["STEERLAB_LAB__BACKGROUND_SESSION"] = str(self.background_session).lower()
+
         argv = [*steerlab(), "run", "--rig", self.RIG, "--port", str(self.port), "--no-demo"]
+        rig_nodes = {"sim", "controller"}
+        if self.responder == "echo":
+            # The echo in the controller's place, started as the supervisor would start the
+            # controller: in the lab's session (so in its autogroup), at its niceness.
+            argv += ["--services", "backend,viewer,sim"]
+            echo = [sys.executable, str(ROOT / "benchmarks" / "zenoh_echo.py"), "--rig", self.RIG]
+            pid_file = Path(self.folder.name) / "echo.pid"
+            script = f"{shlex.join(echo)} & echo $! > {pid_file}; exec {shlex.join(argv)}"
+            argv = ["/bin/sh", "-c", script]
+            rig_nodes = {"sim"}
         log = Path(self.folder.name) / "lab.log"
         self.process = start_process(argv, env=env, log=log, cwd=ROOT)
         # the lab's rig nodes listen on the default loopback ports (7450, 7451)
@@ -594,13 +658,15 @@ class LabBeside:
                 login = client.post(
                     "/api/auth/login", json={"username": "admin", "password": self.PASSWORD}
                 )
-                if login.status_code == 200 and {"sim", "controller"} <= set(self.health):
+                if login.status_code == 200 and rig_nodes <= set(self.health):
                     break
             except httpx.HTTPError:
                 pass
             time.sleep(0.5)
         else:
             raise RuntimeError(f"the lab did not come up; see {self.folder.name}/lab.log")
+        if self.responder == "echo":
+            self.echo_pid = int(pid_file.read_text())
         csrf = {"X-CSRF-Token": login.json()["csrf_token"]}
 
         def ok(path: str, body: dict | None = None) -> dict:
@@ -621,6 +687,7 @@ class LabBeside:
         self._open_console(client, sid)
         time.sleep(1.5)
         self.first_health = dict(self.health)
+        self.machine.__enter__()
         ok(f"/api/trials/{trial}/start", {"duration": self.drive_seconds})
         self.floor = start_floor(self.drive_seconds)  # the lab's sim node's floor
         self.cpu_at_start = (time.monotonic(), self.service_cpu())
@@ -701,17 +768,25 @@ class LabBeside:
             name: 100.0 * (used - cpu_before.get(name, 0.0)) / wall
             for name, used in self.service_cpu().items()
         }
-        if sim is None or ctl is None or ctl0 is None:
+        if sim is None or (self.responder == "steerlab" and (ctl is None or ctl0 is None)):
             return {"error": "lab drive: no health from the lab's rig"}
-        s, c, c0 = sim.values, ctl.values, ctl0.values
+        s = sim.values
+        nan = {"dropped_states": math.nan, "answers": math.nan, "states": math.nan}
+        c, c0 = (ctl.values, ctl0.values) if self.responder == "steerlab" else (nan, nan)
         steps = max(s["steps"], 1)
         return {
+            "responder": self.responder,
             "status": run.get("status"),
             "rows": run.get("rows"),
             "steps": s["steps"],
             "late_steps": s["late_steps"],
             "late_pct": 100.0 * s["late_steps"] / steps,
             "floor_late_pct": 100.0 * floor.get("late_steps", math.nan) / floor.get("steps", 1),
+            "floor_lateness_ms": [
+                floor.get(f"lateness_p{q}_ms", math.nan) for q in ("50", "99", "99.9")
+            ]
+            + [floor.get("max_lateness_ms", math.nan)],
+            "floor_late_runs": (floor.get("late_runs"), floor.get("longest_late_run")),
             "stale_pct": 100.0 * s["stale_torque_steps"] / steps,
             "unanswered": s.get("unanswered_states", math.nan),
             "late_answers": s.get("late_answers", math.nan),
@@ -730,6 +805,11 @@ class LabBeside:
             self.playwright.stop()
         if self.session is not None:
             self.session.close()
+        if self.machine._thread.is_alive():
+            self.machine.__exit__()
+        if self.echo_pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.echo_pid, signal.SIGTERM)
         if self.process is not None:
             os.killpg(self.process.pid, signal.SIGINT)
             try:
@@ -737,7 +817,170 @@ class LabBeside:
             except subprocess.TimeoutExpired:
                 os.killpg(self.process.pid, signal.SIGKILL)
                 self.process.wait()
+        if self.echo_pid is not None:  # its trace is written once it has stopped
+            deadline = time.monotonic() + 30
+            while Path(f"/proc/{self.echo_pid}").exists() and time.monotonic() < deadline:
+                time.sleep(0.2)
+        self.trace_figures = trace_figures(self.trace, np.array(self.machine.samples))
+        if keep := os.environ.get("BENCH_RIG_KEEP_TRACE"):
+            shutil.copytree(self.trace, Path(keep) / f"{self.responder}-{int(time.time())}")
         self.folder.cleanup()
+
+
+def _first_per_seq(seq: np.ndarray, times: np.ndarray, size: int) -> np.ndarray:
+    """The earliest of `times` for each seq in 0..size-1 (NaN where there is none)."""
+    out = np.full(size, np.nan)
+    order = np.argsort(times, kind="stable")[::-1]  # the earliest written last
+    seq = seq[order].astype(np.int64)
+    keep = (seq >= 0) & (seq < size)
+    out[seq[keep]] = times[order][keep]
+    return out
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) of each run of True in `mask`."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
+
+
+def _overlapping(collections: np.ndarray, start: float, end: float) -> str:
+    """The garbage collections (rows generation, start, end) that overlap [start, end]."""
+    hits = collections[(collections[:, 1] < end) & (collections[:, 2] > start)]
+    return ",".join(f"gen{int(g)} {1e3 * (b - a):.1f} ms" for g, a, b in hits)
+
+
+def _machine_during(machine: np.ndarray, start: float, end: float) -> dict:
+    """Steal and idle time [ms] between the samples around [start, end], and the most
+    runnable threads sampled in it."""
+    if len(machine) < 2 or not np.isfinite(end):
+        return {}
+    a = max(0, int(np.searchsorted(machine[:, 0], start)) - 1)
+    b = min(len(machine) - 1, int(np.searchsorted(machine[:, 0], end)))
+    return {
+        "steal_ms": round(float(1e3 * (machine[b, 1] - machine[a, 1])), 1),
+        "idle_ms": round(float(1e3 * (machine[b, 2] - machine[a, 2])), 1),
+        "sampled_ms": round(float(1e3 * (machine[b, 0] - machine[a, 0])), 1),
+        "runnable_max": int(machine[a : b + 1, 3].max()),
+    }
+
+
+def trace_figures(
+    folder: Path, machine: np.ndarray, late_after: float = UNANSWERED_AFTER_MS / 1e3
+) -> dict:
+    """What the lab drive's `controller.rig_trace` files say: the round trip of every state
+    of its last trial (the sim's publish to the first answer it took), the states answered
+    more than `late_after` late, split by leg (sim → responder, in the responder, responder
+    → sim) and grouped into stalls (consecutive late states), the garbage collections of
+    both processes that overlap them, what the machine did meanwhile (`MachineSampler`
+    rows: steal, idle, runnable threads), and the sim's late steps."""
+    sims = sorted(folder.glob("sim-*.npz"))
+    responders = sorted(folder.glob("controller-*.npz")) + sorted(folder.glob("echo-*.npz"))
+    if len(sims) != 1 or len(responders) != 1:
+        return {"trace_error": f"trace files {[p.name for p in folder.glob('*')]}"}
+    sim, responder = np.load(sims[0]), np.load(responders[0])
+    step = sim["step"]  # seq, deadline, woke, published
+    first = np.flatnonzero(step[:, 0] == 0)
+    if first.size == 0:
+        return {"trace_error": "no trial in the sim's trace"}
+    step = step[first[-1] :]
+    n = len(step)
+    published, start = step[:, 3], step[0, 3]
+    torque = sim["torque"]
+    torque = torque[torque[:, 1] >= start]
+    answer = _first_per_seq(torque[:, 0], torque[:, 1], n)
+    state = responder["state"]
+    state = state[state[:, 1] >= start - 1.0]
+    received = _first_per_seq(state[:, 0], state[:, 1], n)
+    answered = _first_per_seq(state[:, 0], state[:, 2], n)
+    round_trip = answer - published
+    answered_ok = np.isfinite(round_trip)
+    late = ~answered_ok | (round_trip > late_after)
+    legs = np.stack([received - published, answered - received, answer - answered])
+    leg_names = ("to the responder", "in the responder", "back to the sim")
+    stalls = []
+    for a, b in _runs(late):
+        worst = a + int(np.nanargmax(round_trip[a:b])) if answered_ok[a:b].any() else a
+        leg = legs[:, worst]
+        stalls.append(
+            {
+                "at_s": round(float(published[a] - start), 2),
+                "states": int(b - a),
+                "worst_ms": round(float(1e3 * round_trip[worst]), 1),
+                "leg": leg_names[int(np.nanargmax(leg))] if np.isfinite(leg).any() else "?",
+                "legs_ms": [round(float(1e3 * x), 1) for x in leg],
+                "sim_gc": _overlapping(sim["gc"], published[worst], answer[worst]),
+                "responder_gc": _overlapping(responder["gc"], published[worst], answer[worst]),
+                **_machine_during(machine, published[worst], answer[worst]),
+            }
+        )
+    period = float(np.median(np.diff(step[1:, 1]))) if n > 2 else math.nan
+    lateness = step[1:, 2] - step[1:, 1]  # the first state (seq 0) waits for no deadline
+    late_step = lateness > 0.5 * period
+    late_runs = _runs(late_step)
+    late_step_gc = sum(
+        1 for a, b in late_runs if _overlapping(sim["gc"], step[1 + a, 1], step[b, 2])
+    )
+    work = published[1:] - step[1:, 2]
+    late_legs = legs[:, late & answered_ok]
+    gcs = {}  # per process and generation: the collections, the longest [ms]
+    for name, collections in (("sim", sim["gc"]), ("responder", responder["gc"])):
+        for g in range(3):
+            these = collections[collections[:, 0] == g]
+            longest = 1e3 * float((these[:, 2] - these[:, 1]).max(initial=0.0))
+            gcs[f"{name} gen{g}"] = (len(these), round(longest, 2))
+    run_lengths = [b - a for a, b in late_runs]
+    drive = _machine_during(machine, start, published[-1])
+    return {
+        "machine_steal_s": drive.get("steal_ms", math.nan) / 1e3,
+        "machine_idle_pct": 100
+        * drive.get("idle_ms", math.nan)
+        / (os.cpu_count() or 1)
+        / drive.get("sampled_ms", 1),
+        "trace_states": n,
+        "trace_unanswered": int((~answered_ok).sum()),
+        "trace_late": int(late.sum()),
+        "trace_p50_ms": 1e3 * float(np.nanpercentile(round_trip, 50)),
+        "trace_p99_ms": 1e3 * float(np.nanpercentile(round_trip, 99)),
+        "trace_max_ms": 1e3 * float(np.nanmax(round_trip)),
+        "stalls": stalls,
+        "late_by_leg": {
+            name: int((np.nanargmax(np.nan_to_num(late_legs, nan=-1.0), axis=0) == i).sum())
+            for i, name in enumerate(leg_names)
+        }
+        if late_legs.size
+        else {},
+        "late_steps_trace": int(late_step.sum()),
+        "late_step_runs": len(late_runs),
+        "late_step_run_lengths": np.percentile(run_lengths, [50, 90, 100]).tolist()
+        if run_lengths
+        else [],
+        "late_step_runs_with_gc": late_step_gc,
+        "lateness_ms": (1e3 * np.percentile(lateness, [50, 99, 99.9, 100])).tolist(),
+        "step_work_ms": (1e3 * np.percentile(work, [50, 99, 99.9, 100])).tolist(),
+        "gc": gcs,
+    }
+
+
+def print_trace(name: str, f: dict) -> None:
+    """The trace's figures of one lab drive, and its longest stalls."""
+    if "trace_error" in f:
+        print(f"{name} trace: {f['trace_error']}", flush=True)
+        return
+    print(
+        f"{name} trace: {f['trace_states']} states, answered after 50 ms {f['trace_late']} "
+        f"(never {f['trace_unanswered']}), round trip p50 {f['trace_p50_ms']:.2f} p99 "
+        f"{f['trace_p99_ms']:.2f} max {f['trace_max_ms']:.1f} ms; the late ones by their "
+        f"longest leg {f['late_by_leg']}; {len(f['stalls'])} stalls; sim late steps "
+        f"{f['late_steps_trace']} in {f['late_step_runs']} runs (length p50/p90/max "
+        f"{f['late_step_run_lengths']}, {f['late_step_runs_with_gc']} with a collection), "
+        f"lateness p50/p99/p99.9/max {[round(x, 2) for x in f['lateness_ms']]} ms, step "
+        f"work {[round(x, 3) for x in f['step_work_ms']]} ms; collections (count, longest "
+        f"ms) {f['gc']}; the machine meanwhile: steal {f['machine_steal_s']:.2f} s, idle "
+        f"{f['machine_idle_pct']:.1f} % of its CPUs",
+        flush=True,
+    )
+    for stall in sorted(f["stalls"], key=lambda s: -s["worst_ms"])[:25]:
+        print(f"  stall {stall}", flush=True)
 
 
 def print_lab(name: str, r: dict) -> None:
@@ -747,7 +990,9 @@ def print_lab(name: str, r: dict) -> None:
     print(
         f"{name} drive ({r['status']}, {r['rows']} telemetry rows): {r['steps']} steps, late "
         f"{r['late_steps']} ({r['late_pct']:.3f} %; a bare deadline loop beside it "
-        f"{r['floor_late_pct']:.3f} %), stale torque on {r['stale_pct']:.3f} % of steps, "
+        f"{r['floor_late_pct']:.3f} %, lateness p50/p99/p99.9/max "
+        f"{[round(x, 2) for x in r['floor_lateness_ms']]} ms, late runs and the longest "
+        f"{r['floor_late_runs']}), stale torque on {r['stale_pct']:.3f} % of steps, "
         f"unanswered {r['unanswered']} (answered late {r['late_answers']}), states lost "
         f"before the controller {r['dropped']}, controller answered {r['answered']} of "
         f"{r['states']} states; load average {r['load']:.1f}; CPU of its services [% of a "
@@ -918,6 +1163,35 @@ def print_tables(results: list[dict], rates: list[float]) -> None:
                 f"{d['answered']} of {d['states']} | {d['load']:.1f} | "
                 f"{', '.join(f'{k} {v:.0f}' for k, v in d['cpu_pct'].items())} |"
             )
+        traced = [(phase, d) for phase, d in drives if "trace_p99_ms" in d]
+        if traced:
+            print(
+                "\n## The lab's drives from their traces, steerlab against the bare echo "
+                "answering the same lab (ratio: over the median of the echo's drives with "
+                "the same lab settings)"
+            )
+            print(
+                "| phase | answered > 50 ms | ratio | p99 [ms] | ratio | late steps [%] | ratio "
+                "| stalls | load | machine idle [%] |"
+            )
+            print("|---|---|---|---|---|---|---|---|---|---|")
+            for phase, d in traced:
+                same = phase.replace("answered by steerlab", "answered by echo")
+                echo = [e for p, e in traced if p == same and e["responder"] == "echo"]
+
+                def ratio(value: float, name: str, d=d, echo=echo) -> str:
+                    if d["responder"] == "echo" or not echo:
+                        return "–"
+                    floor = float(np.median([e[name] for e in echo]))
+                    return f"{value / floor:.2f}" if floor > 0 else "∞" if value else "–"
+
+                print(
+                    f"| {phase} | {d['trace_late']} of {d['trace_states']} | "
+                    f"{ratio(d['trace_late'], 'trace_late')} | {d['trace_p99_ms']:.2f} | "
+                    f"{ratio(d['trace_p99_ms'], 'trace_p99_ms')} | {d['late_pct']:.3f} | "
+                    f"{ratio(d['late_pct'], 'late_pct')} | {len(d['stalls'])} | {d['load']:.1f} | "
+                    f"{d['machine_idle_pct']:.1f} |"
+                )
     sys.stdout.flush()
 
 
@@ -1012,6 +1286,14 @@ def main() -> int:
         "(its Pause button; repeatable, alternating)",
     )
     parser.add_argument(
+        "--lab-responder",
+        action="append",
+        choices=["steerlab", "echo"],
+        help="who answers the lab drive's states: steerlab (its steerlab controller, the "
+        "default) or echo (the bare zenoh echo in its place: the drive's same-run floor; "
+        "repeatable, alternating)",
+    )
+    parser.add_argument(
         "--tls",
         action="store_true",
         help="also measure through a steerlab router over TCP and over mutual TLS (with login)",
@@ -1052,17 +1334,19 @@ def main() -> int:
                 "browser_nice": browser,
                 "browser_plain_nice": plain,
                 "view_paused": paused,
+                "responder": responder,
             }
             for paused in [v == "paused" for v in args.console_view or ["shown"]]
             for nice in args.lab_nice or [None]
             for session in [None if s is None else s == "own" for s in args.lab_session or [None]]
             for browser, plain in [(n, False) for n in args.browser_nice or [0]]
             + [(n, True) for n in args.browser_plain_nice or []]
+            for responder in args.lab_responder or ["steerlab"]
         ]
         for rep in range(args.lab_reps):
             shift = rep % len(labs)  # every combination goes first in turn
             for lab in labs[shift:] + labs[:shift]:
-                nice, session, browser, plain, paused = lab.values()
+                nice, session, browser, plain, paused, responder = lab.values()
                 label = "default" if nice is None else str(nice)
                 if session is not None:
                     label += f", {'own sessions' if session else 'one session'}"
@@ -1070,6 +1354,8 @@ def main() -> int:
                     label += f", browser {'nice -n' if plain else 'autogroup nice'} {browser}"
                 if args.console_view:
                     label += f", 3D view {'paused' if paused else 'shown'}"
+                if args.lab_responder:
+                    label += f"; answered by {responder}"
                 phases.append((f"beside the lab (background nice {label})", lab))
     results: list[dict] = []
     for phase, lab_options in phases:
@@ -1085,6 +1371,9 @@ def main() -> int:
                 time.sleep(1.2)
                 result["lab"] = lab.report()
                 print_lab("the lab's own", result["lab"])
+        if lab is not None:
+            result["lab"].update(lab.trace_figures)
+            print_trace("the lab's own", lab.trace_figures)
         results.append(result)
     print_tables(results, args.rate)
     return 0
