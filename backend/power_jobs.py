@@ -102,7 +102,10 @@ class PowerJobs:
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+        """Held while a job's record is read, changed and saved (start, refresh, cancel), so a
+        poll that finds a job's process ended while it is being cancelled waits for the cancel
+        instead of calling the job failed."""
         self._processes: dict[str, subprocess.Popen] = {}
         self._recover()
 
@@ -174,36 +177,34 @@ class PowerJobs:
 
     def refresh(self, job_id: str) -> PowerJob:
         """The job's record, updated when its process has ended."""
-        job = self.load(job_id)
-        if job.state != "running":
+        with self._lock:
+            job = self.load(job_id)
+            if job.state != "running":
+                return job
+            process = self._processes.get(job_id)
+            code = process.poll() if process is not None else (None if _alive(job.pid) else -1)
+            if code is None:
+                return job
+            self._processes.pop(job_id, None)
+            job.finished = time.time()
+            if code == 0 and (self.folder(job_id) / "power_report.md").is_file():
+                job.state = "done"
+            else:
+                job.state = "failed"
+                job.error = _failure_reason(self.folder(job_id), code)
+            self._save(job)
             return job
-        process = self._processes.get(job_id)
-        code = process.poll() if process is not None else (None if _alive(job.pid) else -1)
-        if code is None:
-            return job
-        self._processes.pop(job_id, None)
-        job.finished = time.time()
-        if code == 0 and (self.folder(job_id) / "power_report.md").is_file():
-            job.state = "done"
-        else:
-            job.state = "failed"
-            job.error = _failure_reason(self.folder(job_id), code)
-        self._save(job)
-        return job
 
     def cancel(self, job_id: str) -> PowerJob:
         """Stop a running job (its process group); a finished job is left as it is."""
-        job = self.refresh(job_id)
-        if job.state != "running":
+        with self._lock:
+            job = self.refresh(job_id)
+            if job.state != "running":
+                return job
+            _stop_group(job.pid, self._processes.pop(job_id, None))
+            job.state, job.finished, job.error = "cancelled", time.time(), None
+            self._save(job)
             return job
-        _stop_group(job.pid)
-        process = self._processes.pop(job_id, None)
-        if process is not None:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                process.wait(timeout=10)
-        job.state, job.finished, job.error = "cancelled", time.time(), None
-        self._save(job)
-        return job
 
     def close(self) -> None:
         """Stop every running job (the server is shutting down)."""
@@ -223,18 +224,25 @@ def _alive(pid: int | None) -> bool:
     return True
 
 
-def _stop_group(pid: int | None) -> None:
+def _stop_group(pid: int | None, process: subprocess.Popen | None = None) -> None:
+    """SIGTERM the job's process group, SIGKILL it after 5 s. Our own child is reaped as it
+    ends (a child that has ended but is not reaped still answers ``kill(pid, 0)``); a job of
+    an earlier server is watched by its pid."""
     if not pid:
         return
-    for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 0.0)):
+
+    def ended() -> bool:
+        return process.poll() is not None if process is not None else not _alive(pid)
+
+    for sig, wait in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
         try:
             os.killpg(pid, sig)
         except ProcessLookupError:
             return
         deadline = time.monotonic() + wait
-        while time.monotonic() < deadline and _alive(pid):
-            time.sleep(0.05)
-        if not _alive(pid):
+        while time.monotonic() < deadline and not ended():
+            time.sleep(0.02)
+        if ended():
             return
 
 

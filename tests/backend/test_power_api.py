@@ -91,3 +91,38 @@ def test_a_job_whose_server_died_is_marked_failed(tmp_path) -> None:
     (tmp_path / orphan.id / "job.json").write_text(json.dumps(orphan.__dict__))
     job = PowerJobs(tmp_path).load(orphan.id)
     assert job.state == "failed" and "server stopped" in job.error
+
+
+def test_a_poll_during_cancel_never_calls_the_job_failed(tmp_path) -> None:
+    """The console polls while the experimenter cancels: the poll that finds the stopped
+    process (before the cancel has saved its record) must wait for the cancel, not report
+    the job "failed" (the page then stops polling on that state)."""
+    import threading
+
+    from backend.power_jobs import PowerJobs
+
+    jobs = PowerJobs(tmp_path)
+    settings = {"participants": "8:48:4", "cohorts": 2000, "alpha": 0.05, "effect_factor": 1.0,
+                "seed": 2018, "per_sequence": 8, "window": [10.0, 150.0],
+                "measures": ["median_tlc"], "methods": ["rm_anova"]}  # fmt: skip
+    job = jobs.start(1, {"name": "race"}, settings, actor="test")
+    seen: list[str] = []
+    cancelling = threading.Event()
+
+    def poll() -> None:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            state = jobs.refresh(job.id).state
+            seen.append(state)
+            if state != "running" and cancelling.is_set():
+                return
+            time.sleep(0.002)
+
+    poller = threading.Thread(target=poll)
+    poller.start()
+    time.sleep(0.3)
+    cancelling.set()
+    assert jobs.cancel(job.id).state == "cancelled"
+    poller.join(timeout=35.0)
+    assert "failed" not in seen, seen[-5:]
+    assert seen[-1] == "cancelled" and jobs.load(job.id).state == "cancelled"
