@@ -81,7 +81,7 @@ def measure_plan(plan, dt: float, jobs: int) -> pd.DataFrame:
 
 def yaw_filtered_tlc(plan, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Median TLC of the plan's manual drives, raw and with the yaw rate filtered at 1 Hz."""
-    from scipy.signal import butter, filtfilt
+    from bench_tlc_parts import yaw_at_1hz
 
     from backend.analysis.measures import DEFAULT_TLC_CAP, DEFAULT_WINDOW, compute_tlc
     from controller.simulation import ModelParams, simulate_batch
@@ -93,10 +93,7 @@ def yaw_filtered_tlc(plan, dt: float) -> tuple[np.ndarray, np.ndarray]:
     for frame in frames:
         t = frame["t"].to_numpy()
         window = frame[(t >= DEFAULT_WINDOW[0]) & (t <= DEFAULT_WINDOW[1])].reset_index(drop=True)
-        rate = 1.0 / float(np.median(np.diff(window["t"].to_numpy())))
-        b, a = butter(2, 1.0 / (rate / 2.0))
-        smooth = window.copy()
-        smooth["yaw_rate"] = filtfilt(b, a, window["yaw_rate"].to_numpy())
+        smooth = yaw_at_1hz(window)
         raw.append(np.median(np.minimum(compute_tlc(window, width), DEFAULT_TLC_CAP)))
         filtered.append(np.median(np.minimum(compute_tlc(smooth, width), DEFAULT_TLC_CAP)))
     return np.array(raw), np.array(filtered)
