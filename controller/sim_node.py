@@ -68,7 +68,6 @@ from controller.zenoh_session import (
     WHEEL_STATE,
     NamedPublisher,
     health_key,
-    in_network_thread,
     key,
     real_time_publisher,
 )
@@ -81,6 +80,9 @@ if TYPE_CHECKING:
 log = logging.getLogger("steerlab.sim")
 
 NODE = "sim"
+TORQUE_RING = 1024
+"""Torques zenoh keeps for the stepping thread between two steps (the newest; a stall of
+more than a second of answers loses the oldest, which only the round-trip count reads)."""
 DRIVERS = ("model", "wheel")
 
 # The flags as plain ints for the step (IntFlag arithmetic costs a microsecond an operation).
@@ -480,9 +482,9 @@ class RoundTrips:
     time, not by a count of steps, so the burst of steps that catches up after a stall
     does not judge states sent milliseconds before); an answer that still comes later
     counts in `late_answers`, so unanswered − late answers is what was lost on the way.
-    `sent` runs in the stepping thread, `answered` in zenoh's network thread; under the GIL
-    their few list updates need no lock.
-    """
+    Both run in the stepping thread (`answered` as it takes the torques that came since
+    the last step, so a round trip ends when the sim can use the answer: up to one period
+    after it arrived)."""
 
     PENDING, ANSWERED, JUDGED = 0, 1, 2
 
@@ -668,20 +670,26 @@ def main(
             if lsl is not None:
                 lsl.on_messages(messages)
 
-        def on_torque(sample: zenoh.Sample) -> None:
-            received = clock()
-            command = core.handle_torque(sample.payload)
-            if command is not None:
-                round_trips.answered(command.seq, received)
-                if trace is not None:
-                    trace.torque.add(command.seq, received)
+        # The torques wait in zenoh's ring (no Python in its network thread) until the
+        # stepping thread takes them, before each step: docs/rig.md, "seventh round".
+        torques = session.declare_subscriber(
+            key(rig, GUIDANCE_TORQUE), zenoh.handlers.RingChannel(TORQUE_RING)
+        )
+
+        def take_torques() -> None:
+            while (sample := torques.try_recv()) is not None:
+                received = clock()
+                command = core.handle_torque(sample.payload)
+                if command is not None:
+                    round_trips.answered(command.seq, received)
+                    if trace is not None:
+                        trace.torque.add(command.seq, received)
 
         def on_command(sample: zenoh.Sample) -> None:
             command = core.parse_command(sample.payload)
             if command is not None:
                 commands.append(command)
 
-        session.declare_subscriber(key(rig, GUIDANCE_TORQUE), in_network_thread(on_torque))
         session.declare_subscriber(
             key(rig, WHEEL_STATE), lambda sample: core.handle_wheel(sample.payload, clock())
         )
@@ -711,9 +719,11 @@ def main(
                 if core.running:
                     lateness = schedule.wait()
                     woke = schedule.deadline + lateness
+                    take_torques()
                     publish(core.step(clock()))
                 else:
                     stop.wait(0.005)
+                    take_torques()
                 now = clock()
                 if now >= next_status:  # also when idle, for late joiners
                     publish([core.periodic_status()])
