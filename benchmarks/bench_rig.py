@@ -574,9 +574,12 @@ class LabBeside:
         view_paused: bool = False,
         background_session: bool | None = None,
         responder: str = "steerlab",
+        root: Path | None = None,
     ) -> None:
         self.drive_seconds = drive_seconds
         self.responder = responder
+        self.root = root
+        """The steerlab checkout the lab runs from (None: this one), for a before/after."""
         """Who answers the lab's states: "steerlab" (its `steerlab controller`) or "echo"
         (the bare zenoh echo in its place: the drive's floor)."""
 
@@ -631,6 +634,9 @@ class LabBeside:
             env["STEERLAB_LAB__BACKGROUND_SESSION"] = str(self.background_session).lower()
 
         argv = [*steerlab(), "run", "--rig", self.RIG, "--port", str(self.port), "--no-demo"]
+        if self.root is not None:  # its services run `python -m backend.cli` from there too
+            env["PYTHONPATH"] = str(self.root)
+            argv[: len(steerlab())] = [sys.executable, "-c", "from backend.cli import main; main()"]
         rig_nodes = {"sim", "controller"}
         if self.responder == "echo":
             # The echo in the controller's place, started as the supervisor would start the
@@ -642,7 +648,7 @@ class LabBeside:
             argv = ["/bin/sh", "-c", script]
             rig_nodes = {"sim"}
         log = Path(self.folder.name) / "lab.log"
-        self.process = start_process(argv, env=env, log=log, cwd=ROOT)
+        self.process = start_process(argv, env=env, log=log, cwd=self.root or ROOT)
         # the lab's rig nodes listen on the default loopback ports (7450, 7451)
         self.session = bench_session("tcp/127.0.0.1:7450", "tcp/127.0.0.1:7451")
 
@@ -1286,6 +1292,13 @@ def main() -> int:
         "(its Pause button; repeatable, alternating)",
     )
     parser.add_argument(
+        "--lab-compare-with",
+        type=Path,
+        metavar="DIR",
+        help="also run the lab (its server, 3D view, sim and controller) from the steerlab "
+        "checkout in DIR, alternating with this one (a before/after of the lab's drive)",
+    )
+    parser.add_argument(
         "--lab-responder",
         action="append",
         choices=["steerlab", "echo"],
@@ -1335,7 +1348,9 @@ def main() -> int:
                 "browser_plain_nice": plain,
                 "view_paused": paused,
                 "responder": responder,
+                "root": root,
             }
+            for root in [None, *([args.lab_compare_with] if args.lab_compare_with else [])]
             for paused in [v == "paused" for v in args.console_view or ["shown"]]
             for nice in args.lab_nice or [None]
             for session in [None if s is None else s == "own" for s in args.lab_session or [None]]
@@ -1346,7 +1361,7 @@ def main() -> int:
         for rep in range(args.lab_reps):
             shift = rep % len(labs)  # every combination goes first in turn
             for lab in labs[shift:] + labs[:shift]:
-                nice, session, browser, plain, paused, responder = lab.values()
+                nice, session, browser, plain, paused, responder, root = lab.values()
                 label = "default" if nice is None else str(nice)
                 if session is not None:
                     label += f", {'own sessions' if session else 'one session'}"
@@ -1354,6 +1369,8 @@ def main() -> int:
                     label += f", browser {'nice -n' if plain else 'autogroup nice'} {browser}"
                 if args.console_view:
                     label += f", 3D view {'paused' if paused else 'shown'}"
+                if args.lab_compare_with:
+                    label += f", lab from {root or 'this checkout'}"
                 if args.lab_responder:
                     label += f"; answered by {responder}"
                 phases.append((f"beside the lab (background nice {label})", lab))
