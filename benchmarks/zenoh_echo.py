@@ -4,7 +4,7 @@ Answers every `vehicle/state` with a `GuidanceCommand` (same payload size, torqu
 echoes the state's `seq` and `t`, from the subscriber's callback, on a publisher with the
 controller's settings. No law, no safety layer, no second thread: what is left is zenoh,
 the Python callback and the machine. `--direct` answers in zenoh's own network thread
-(`controller.zenoh_session.in_network_thread`, as the rig nodes do) instead of
+(`controller.zenoh_session.in_network_thread`, as the controller does) instead of
 zenoh-python's default callback thread. Its answers name the law of the last
 `trial/command` it heard ("man" before any), as the controller's do: the sim counts another
 law's torque as not fresh, so the echo can answer a lab's drive in place of the
