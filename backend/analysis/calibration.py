@@ -292,6 +292,10 @@ def _from_unit(unit: Sequence[float], keys: Sequence[str]) -> dict:
     }
 
 
+class MissingParameterError(ValueError):
+    """The start cohort has no such fit parameter (a pulse-free cohort has no pulse keys)."""
+
+
 def fit_keys(cohort) -> list[str]:
     """The keys of :data:`FIT_PARAMETERS` that are parameters of ``cohort`` (a pulse-free
     cohort, read from a ``drivers-3`` file, has no pulse keys)."""
@@ -358,8 +362,10 @@ def calibrate(
     keys = list(parameters) if parameters else all_keys
     missing = sorted(set(keys) - set(all_keys))
     if missing:
-        raise ValueError(
-            f"the start cohort ({base.model_version}) has no parameter {', '.join(missing)}"
+        raise MissingParameterError(
+            f"the start cohort ({base.model_version}) has no parameter {', '.join(missing)} "
+            "(a pulse-free drivers-3 file has no pulse keys: start from priors or a drivers-4 "
+            "file)"
         )
     fixed = dict(zip(all_keys, start_values(base), strict=True))
     history = []

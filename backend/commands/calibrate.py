@@ -39,12 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from backend.analysis.calibration import (
         FIT_PARAMETERS,
+        MissingParameterError,
         calibrate,
-        fit_keys,
         warm_start,
         write_calibration,
     )
-    from controller.driver import DEFAULT_CALIBRATION, PRIOR_COHORT, load_cohort
+    from controller.driver import DEFAULT_CALIBRATION, PRIOR_COHORT
     from protocols import load_protocol
 
     try:
@@ -66,24 +66,21 @@ def run(args: argparse.Namespace) -> int:
         start = warm_start(args.start)
     elif args.from_priors:
         start = PRIOR_COHORT
-    lacking = sorted(set(searched) - set(fit_keys(start or load_cohort())))
-    if lacking:
-        raise SystemExit(
-            f"steerlab calibrate: the start cohort has no parameter {', '.join(lacking)} "
-            "(a pulse-free drivers-3 file has no pulse keys: start from priors or a drivers-4 file)"
+    try:
+        record = calibrate(
+            load_protocol(args.protocol),
+            seeds=seeds,
+            n_participants=args.participants,
+            dt=args.dt,
+            evaluations=args.evaluations,
+            jobs=args.jobs,
+            start=start,
+            checkpoint=args.out or DEFAULT_CALIBRATION,
+            parameters=searched or None,
+            log=lambda line: print(line, flush=True),
         )
-    record = calibrate(
-        load_protocol(args.protocol),
-        seeds=seeds,
-        n_participants=args.participants,
-        dt=args.dt,
-        evaluations=args.evaluations,
-        jobs=args.jobs,
-        start=start,
-        checkpoint=args.out or DEFAULT_CALIBRATION,
-        parameters=searched or None,
-        log=lambda line: print(line, flush=True),
-    )
+    except MissingParameterError as error:  # checked before the first simulation
+        raise SystemExit(f"steerlab calibrate: {error}") from None
     path = write_calibration(record, args.out or DEFAULT_CALIBRATION)
     figures = record["figures_on_calibration_seeds"]
     print(
