@@ -43,6 +43,18 @@ def yaw_at_1hz(window):
     return filtered
 
 
+def median_tlc(window, width: float, span: tuple[float, float]) -> float:
+    """Median TLC of a window, capped, as `steerlab analyse` measures it (trial_measures)."""
+    from backend.analysis.measures import trial_measures
+
+    return trial_measures(window, window=span, vehicle_width=width)["median_tlc"]
+
+
+def pooled_sd(values, seeds) -> float:
+    """Between-participant SD within each seed, pooled over the seeds (variances averaged)."""
+    return float(np.sqrt(np.mean([values[seeds == s].var(ddof=1) for s in np.unique(seeds)])))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="31,32")
@@ -59,7 +71,7 @@ def main() -> None:
         return
 
     from backend.analysis.calibration import table1_plan
-    from backend.analysis.measures import DEFAULT_TLC_CAP, DEFAULT_WINDOW, compute_tlc
+    from backend.analysis.measures import DEFAULT_WINDOW
     from backend.analysis.tables import PAPER_TABLE1
     from controller.driver import internal_model_gain
     from controller.simulation import ModelParams, simulate_batch
@@ -83,10 +95,7 @@ def main() -> None:
             filtered = yaw_at_1hz(window)
             bend = window.copy()
             bend["yaw_rate"] = window["speed"] * window["road_curvature"]
-            medians = [
-                float(np.median(np.minimum(compute_tlc(w, width), DEFAULT_TLC_CAP)))
-                for w in (window, filtered, bend)
-            ]
+            medians = [median_tlc(w, width, DEFAULT_WINDOW) for w in (window, filtered, bend)]
             angle = np.degrees(window["steering_wheel_angle"].to_numpy())
             steady = np.degrees(
                 internal_model_gain(vehicle, window["speed"].to_numpy())
@@ -99,8 +108,7 @@ def main() -> None:
         paper_sd = PAPER_TABLE1["median_tlc"][condition][1]
         parts = []
         for k, label in enumerate(("as measured", "yaw 1 Hz", "road's bend")):
-            sd = np.sqrt(np.mean([data[data[:, 5] == s, k].var(ddof=1)
-                                  for s in np.unique(data[:, 5])]))  # fmt: skip
+            sd = pooled_sd(data[:, k], data[:, 5])
             parts.append(f"{label} {data[:, k].mean():.2f} (x{sd / paper_sd:.2f})")
         r_part = np.corrcoef(data[:, 0], data[:, 3])[0, 1]
         r_all = np.corrcoef(data[:, 0], data[:, 4])[0, 1]
@@ -126,7 +134,7 @@ def identical_cohort():
 def identical_floor(seeds: str, participants: int, dt: float, windows: list) -> None:
     """Between-participant SDs of identical drivers per window (``--identical``, above)."""
     from backend.analysis.calibration import table1_plan
-    from backend.analysis.measures import DEFAULT_TLC_CAP, compute_tlc, trial_measures
+    from backend.analysis.measures import trial_measures
     from backend.analysis.tables import PAPER_TABLE1
     from controller.simulation import ModelParams, simulate_batch
     from protocols import load_protocol
@@ -145,11 +153,8 @@ def identical_floor(seeds: str, participants: int, dt: float, windows: list) -> 
             t = frame["t"].to_numpy()
             for k, (start, stop) in enumerate(windows):
                 window = frame[(t >= start) & (t <= stop)].reset_index(drop=True)
-                values = trial_measures(window, window=(start, stop), tlc_cap=DEFAULT_TLC_CAP,
-                                        vehicle_width=width)  # fmt: skip
-                filtered = yaw_at_1hz(window)
-                tlc_1hz = np.median(np.minimum(compute_tlc(filtered, width), DEFAULT_TLC_CAP))
-                values["median_tlc_1hz"] = float(tlc_1hz)
+                values = trial_measures(window, window=(start, stop), vehicle_width=width)
+                values["median_tlc_1hz"] = median_tlc(yaw_at_1hz(window), width, (start, stop))
                 rows.append((seed, item.spec.condition, k, *(values[m] for m in measures)))
     data = np.array([(r[0], ("MAN", "REF", "TLC").index(r[1]), *r[2:]) for r in rows])
     print(f"identical drivers (the cohort's median driver, no drive-to-drive variation, no "
@@ -163,8 +168,7 @@ def identical_floor(seeds: str, participants: int, dt: float, windows: list) -> 
             parts = []
             for c, condition in enumerate(("MAN", "REF", "TLC")):
                 cell = data[(data[:, 1] == c) & (data[:, 2] == k)]
-                sd = np.sqrt(np.mean([cell[cell[:, 0] == s, 3 + j].var(ddof=1)
-                                      for s in np.unique(cell[:, 0])]))  # fmt: skip
+                sd = pooled_sd(cell[:, 3 + j], cell[:, 0])
                 parts.append(f"x{sd / paper[condition][1]:.2f} (SD {sd:.3f}, mean "
                              f"{cell[:, 3 + j].mean():.3f})")  # fmt: skip
             print(f"    {name:28s} " + " / ".join(parts))

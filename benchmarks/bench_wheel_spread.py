@@ -81,9 +81,9 @@ def measure_plan(plan, dt: float, jobs: int) -> pd.DataFrame:
 
 def yaw_filtered_tlc(plan, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Median TLC of the plan's manual drives, raw and with the yaw rate filtered at 1 Hz."""
-    from bench_tlc_parts import yaw_at_1hz
+    from bench_tlc_parts import median_tlc, yaw_at_1hz
 
-    from backend.analysis.measures import DEFAULT_TLC_CAP, DEFAULT_WINDOW, compute_tlc
+    from backend.analysis.measures import DEFAULT_WINDOW
     from controller.simulation import ModelParams, simulate_batch
 
     width = ModelParams().vehicle.front_track
@@ -93,9 +93,8 @@ def yaw_filtered_tlc(plan, dt: float) -> tuple[np.ndarray, np.ndarray]:
     for frame in frames:
         t = frame["t"].to_numpy()
         window = frame[(t >= DEFAULT_WINDOW[0]) & (t <= DEFAULT_WINDOW[1])].reset_index(drop=True)
-        smooth = yaw_at_1hz(window)
-        raw.append(np.median(np.minimum(compute_tlc(window, width), DEFAULT_TLC_CAP)))
-        filtered.append(np.median(np.minimum(compute_tlc(smooth, width), DEFAULT_TLC_CAP)))
+        raw.append(median_tlc(window, width, DEFAULT_WINDOW))
+        filtered.append(median_tlc(yaw_at_1hz(window), width, DEFAULT_WINDOW))
     return np.array(raw), np.array(filtered)
 
 
