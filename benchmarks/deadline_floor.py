@@ -42,8 +42,6 @@ def main() -> int:
     clock = time.perf_counter
     period = 1.0 / args.rate
     steps = round(args.seconds * args.rate)
-    late, worst = 0, 0.0
-    late_runs, run, longest_run = 0, 0, 0
     latenesses = array.array("d", bytes(8 * steps))  # preallocated: no growing in the loop
     origin, ticks = clock(), 0
     waited, wake_ups = _run_queue_wait()
@@ -56,20 +54,19 @@ def main() -> int:
         now = clock()
         lateness = now - deadline
         latenesses[step] = lateness
-        worst = max(worst, lateness)
-        if lateness > 0.5 * period:
-            late += 1
-            late_runs += run == 0
-            run += 1
-            longest_run = max(longest_run, run)
-            if lateness > RESYNC_AFTER:
-                origin, ticks = now, 0
-        else:
-            run = 0
+        if lateness > RESYNC_AFTER:
+            origin, ticks = now, 0
         while clock() - now < work:
             pass
     waited_after, wake_ups_after = _run_queue_wait()
     wait_us = (waited_after - waited) / 1e3 / max(1, wake_ups_after - wake_ups)
+    late = sum(lateness > 0.5 * period for lateness in latenesses)  # after the loop: it stays bare
+    worst = max(latenesses)
+    late_runs, run, longest_run = 0, 0, 0
+    for lateness in latenesses:
+        run = run + 1 if lateness > 0.5 * period else 0
+        late_runs += run == 1
+        longest_run = max(longest_run, run)
     ordered = sorted(latenesses)
     quantiles = {
         f"lateness_p{q:g}_ms": 1e3 * ordered[min(steps - 1, int(q / 100 * steps))]
